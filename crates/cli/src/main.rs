@@ -3,6 +3,7 @@
 //! Errors go to stderr as one line `error: …`; exit status 2 for bad usage or bad input,
 //! 1 for a numerical failure, 0 on success. Output files are written atomically.
 
+mod console;
 mod design;
 mod experiment;
 mod fail;
@@ -32,6 +33,9 @@ enum Command {
     /// The paper's Section V in simulation: manual control, initial and tuned washout
     /// controllers (and the conventional comparator), over a Monte Carlo of runs.
     Experiment(experiment::ExperimentArgs),
+    /// The operator console: balance the pendulum in the browser with washout support, record,
+    /// identify and redesign (a local web server).
+    Console(console::ConsoleArgs),
     /// Show poles, DC gain and the washout check of a model or controller (with --plant: the
     /// loop diagnostics too).
     Inspect(inspect::InspectArgs),
@@ -87,6 +91,7 @@ fn main() {
         Command::Inspect(args) => inspect::run(args),
         Command::Identify(args) => identify::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Console(args) => console::run(args),
     };
     if let Err(f) = result {
         eprintln!("error: {}", f.message);

@@ -1,0 +1,128 @@
+//! The WebSocket protocol between the page and the server: JSON text messages, one object each,
+//! tagged by `"type"`.
+//!
+//! Page → server ([`ClientMsg`], at most [`MAX_MESSAGE_BYTES`] bytes):
+//! `{"type":"mouse","x":0.12}` (m, horizontal from the rail centre) · `{"type":"support","on":true}`
+//! · `{"type":"record","on":true}` · `{"type":"redesign"}` · `{"type":"reset"}` ·
+//! `{"type":"driver","value":"human"|"simulated"}` · `{"type":"actuator","value":"servo"|"force"}`
+//! · `{"type":"alpha","value":0.2}` or `{"type":"alpha"}` (random, hidden).
+//!
+//! Server → page: `hello`, `samples` (rows of [`SAMPLE_FIELDS`]), `state`, `controller`,
+//! `notice`, `stats`, `metrics`, `rejected`, `refused`.
+
+use crate::redesign::ControllerInfo;
+use crate::session::{ActuatorKind, Driver};
+use serde::Deserialize;
+use serde_json::{json, Value};
+
+/// Largest accepted page message (bytes); longer ones are rejected and counted.
+pub const MAX_MESSAGE_BYTES: usize = 1024;
+
+/// Fields of a row of a `samples` message, in order.
+pub const SAMPLE_FIELDS: [&str; 9] = ["t", "phi", "v", "u", "x", "theta", "alpha", "gain", "flags"];
+
+/// A message from the page.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ClientMsg {
+    Mouse { x: f64 },
+    Support { on: bool },
+    Record { on: bool },
+    Redesign {},
+    Reset {},
+    Driver { value: Driver },
+    Actuator { value: ActuatorKind },
+    Alpha { value: Option<f64> },
+}
+
+/// Why a page message was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejection {
+    Oversized,
+    Binary,
+    Malformed,
+    OutOfRange,
+}
+
+impl Rejection {
+    pub fn name(self) -> &'static str {
+        match self {
+            Rejection::Oversized => "oversized",
+            Rejection::Binary => "binary",
+            Rejection::Malformed => "malformed",
+            Rejection::OutOfRange => "out_of_range",
+        }
+    }
+}
+
+/// Parses and validates one text message.
+pub fn parse(text: &str) -> Result<ClientMsg, (Rejection, String)> {
+    if text.len() > MAX_MESSAGE_BYTES {
+        return Err((
+            Rejection::Oversized,
+            format!("message of {} bytes (limit {MAX_MESSAGE_BYTES})", text.len()),
+        ));
+    }
+    let msg: ClientMsg = serde_json::from_str(text).map_err(|e| (Rejection::Malformed, format!("malformed: {e}")))?;
+    match msg {
+        ClientMsg::Mouse { x } if !x.is_finite() || x.abs() > 10.0 => {
+            Err((Rejection::OutOfRange, format!("mouse x = {x} is outside ±10 m")))
+        }
+        ClientMsg::Alpha { value: Some(a) } if !a.is_finite() || a.abs() > 0.5 => {
+            Err((Rejection::OutOfRange, format!("incline {a} rad is outside ±0.5 rad")))
+        }
+        m => Ok(m),
+    }
+}
+
+fn poles_json(p: &[washout_core::C64]) -> Value {
+    Value::Array(p.iter().map(|z| json!([z.re, z.im])).collect())
+}
+
+/// The `controller` message: what the page shows of the active controller.
+pub fn controller_json(c: Option<&ControllerInfo>) -> Value {
+    match c {
+        None => json!({"type": "controller", "id": 0}),
+        Some(c) => json!({
+            "type": "controller",
+            "id": c.id,
+            "label": c.label,
+            "actuator": c.actuator,
+            "order": c.controller.nstates(),
+            "poles": poles_json(&c.poles),
+            "k1_residual": c.k1_residual,
+            "slowest_distance": c.slowest_distance,
+            "modulus_margin": c.modulus_margin,
+            "peak_gain": c.peak_gain,
+            "closed_loop_poles": poles_json(&c.closed_loop_poles),
+            "model_poles": poles_json(&c.model_poles),
+            "data_s": c.data_s,
+            "notes": c.notes,
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_parse_and_bad_ones_are_classified() {
+        assert_eq!(parse(r#"{"type":"mouse","x":0.25}"#), Ok(ClientMsg::Mouse { x: 0.25 }));
+        assert_eq!(parse(r#"{"type":"alpha"}"#), Ok(ClientMsg::Alpha { value: None }));
+        assert_eq!(
+            parse(r#"{"type":"driver","value":"simulated"}"#),
+            Ok(ClientMsg::Driver {
+                value: Driver::Simulated
+            })
+        );
+        let kind = |s: &str| parse(s).unwrap_err().0;
+        assert_eq!(kind(r#"{"type":"mouse","x":1e308}"#), Rejection::OutOfRange);
+        assert_eq!(kind(r#"{"type":"mouse"}"#), Rejection::Malformed);
+        assert_eq!(kind(r#"{"type":"launch"}"#), Rejection::Malformed);
+        assert_eq!(kind(r#"{"type":"reset","extra":1}"#), Rejection::Malformed);
+        assert_eq!(kind("not json"), Rejection::Malformed);
+        assert_eq!(kind(&" ".repeat(MAX_MESSAGE_BYTES + 1)), Rejection::Oversized);
+        assert_eq!(kind(r#"{"type":"alpha","value":3.0}"#), Rejection::OutOfRange);
+    }
+}

@@ -1,0 +1,172 @@
+//! The session files: every sample appended to `<dir>/<id>.csv` and flushed to the operating
+//! system before it is shown on the page (a closed tab, a dropped connection, Ctrl-C or a
+//! crash of the server lose nothing already shown; the file is synced to disk once a second),
+//! and the metrics summary `<dir>/<id>-metrics.json`, replaced atomically (temp file + rename).
+//!
+//! A session file is created new (`create_new`): an existing file is never overwritten.
+
+use crate::session::Sample;
+use std::fs::{File, OpenOptions};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// CSV header; one row per sample (DESIGN.md §2 time-series format, `t` in seconds).
+pub const HEADER: &str =
+    "t,trial,driver,actuator,mouse,v,u,excitation,theta,x,alpha,support,gain,recording,controller,fell,late_ms";
+
+/// Appends samples to a session CSV.
+pub struct Recorder {
+    path: PathBuf,
+    file: File,
+    line: String,
+    rows: u64,
+    last_sync: Instant,
+}
+
+impl Recorder {
+    /// Creates `<dir>/<id>.csv` (and `dir`), failing if the file exists.
+    pub fn create(dir: &Path, id: &str) -> io::Result<Recorder> {
+        std::fs::create_dir_all(dir)?;
+        let path = dir.join(format!("{id}.csv"));
+        let mut file = OpenOptions::new().write(true).create_new(true).open(&path)?;
+        writeln!(file, "{HEADER}")?;
+        Ok(Recorder {
+            path,
+            file,
+            line: String::with_capacity(256),
+            rows: 0,
+            last_sync: Instant::now(),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Rows written.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Writes one row with a single `write` call (no user-space buffer is left holding it).
+    pub fn write(&mut self, s: &Sample, driver: &str, actuator: &str, late_ms: f64) -> io::Result<()> {
+        use std::fmt::Write as _;
+        self.line.clear();
+        let b = |v: bool| if v { 1 } else { 0 };
+        let _ = writeln!(
+            self.line,
+            "{:.2},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.7},{:.6},{:.6},{},{:.4},{},{},{},{:.3}",
+            s.t,
+            s.trial,
+            driver,
+            actuator,
+            s.mouse,
+            s.v,
+            s.u,
+            s.excitation,
+            s.theta,
+            s.x,
+            s.alpha,
+            b(s.support),
+            s.gain,
+            b(s.recording),
+            s.controller,
+            b(s.fell),
+            late_ms
+        );
+        self.file.write_all(self.line.as_bytes())?;
+        self.rows += 1;
+        if self.last_sync.elapsed() >= Duration::from_secs(1) {
+            self.file.sync_data()?;
+            self.last_sync = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Syncs the file to disk.
+    pub fn finish(&mut self) -> io::Result<()> {
+        self.file.sync_all()
+    }
+}
+
+/// Writes `text` to `path` atomically: a temp file beside it, synced, then renamed over it.
+pub fn write_atomic(path: &Path, text: &str) -> io::Result<()> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("metrics");
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    {
+        let mut f = File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
+}
+
+/// A session id from the wall clock and a counter: `YYYYMMDD-HHMMSS-N` (UTC).
+pub fn session_id(counter: u64) -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    let (y, m, d) = civil_from_days(days as i64);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{counter}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// Proleptic Gregorian date of a day count since 1970-01-01 (Howard Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
+/// Is `id` a session id this server could have made (no path separators, no dots)?
+pub fn valid_id(id: &str) -> bool {
+    !id.is_empty() && id.len() <= 64 && id.bytes().all(|c| c.is_ascii_alphanumeric() || c == b'-')
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dates_match_known_days() {
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        // 2000-03-01 is day 11017; 2026-12-14 is day 20801.
+        assert_eq!(civil_from_days(11_017), (2000, 3, 1));
+        assert_eq!(civil_from_days(20_801), (2026, 12, 14));
+        assert_eq!(civil_from_days(-1), (1969, 12, 31));
+    }
+
+    #[test]
+    fn rows_are_on_disk_as_soon_as_written_and_files_are_never_overwritten() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Recorder::create(dir.path(), "s-1").unwrap();
+        let s = Sample {
+            t: 0.02,
+            theta: 0.19,
+            ..Default::default()
+        };
+        r.write(&s, "human", "servo", 0.1).unwrap();
+        let text = std::fs::read_to_string(r.path()).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2);
+        assert_eq!(lines[0].split(',').count(), lines[1].split(',').count());
+        assert!(Recorder::create(dir.path(), "s-1").is_err());
+        assert!(valid_id("20261214-205500-3") && !valid_id("../x") && !valid_id("a.csv"));
+    }
+}
