@@ -117,7 +117,9 @@ pub fn run(args: ConsoleArgs) -> Result<(), Failure> {
         if !loopback {
             eprintln!("warning: listening on {bound}: anyone who can reach this address can drive sessions");
         }
-        println!("washout console: open http://{bound}/ in a browser (sessions are written to {sessions}/; Ctrl-C stops)");
+        println!(
+            "washout console: open http://{bound}/ in a browser (sessions are written to {sessions}/; Ctrl-C stops)"
+        );
     })
     .map_err(|e| Failure::input(format!("cannot serve on {addr}: {e}")))
 }

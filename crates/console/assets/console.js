@@ -34,7 +34,11 @@
     const a = Math.abs(x);
     return a !== 0 && (a < 1e-3 || a >= 1e4) ? x.toExponential(2) : x.toFixed(d);
   }
-  const polesText = (ps) => ps.map(([re, im]) => im === 0 ? fmt(re, 4) : `${fmt(re, 4)}${im < 0 ? "−" : "+"}${fmt(Math.abs(im), 4)}i`).join(", ");
+  // Poles as text; a conjugate pair is written once as a ± bi, rounding-level imaginary parts dropped.
+  const polesText = (ps) => ps
+    .filter(([re, im]) => im >= -1e-8 * Math.max(1, Math.hypot(re, im)))
+    .map(([re, im]) => Math.abs(im) <= 1e-8 * Math.max(1, Math.hypot(re, im)) ? fmt(re, 4) : `${fmt(re, 4)}±${fmt(im, 4)}i`)
+    .join(", ");
 
   // --- connection ---------------------------------------------------------------------------
   function connect() {
@@ -47,6 +51,7 @@
     };
     ws.onerror = () => setConn("connection error", "bad");
     ws.onmessage = (ev) => {
+      st.lastMessage = performance.now();
       let m;
       try { m = JSON.parse(ev.data); } catch (e) { return; }
       on[m.type] && on[m.type](m);
@@ -151,7 +156,10 @@
       (s.caught_up || s.lost ? ` · caught up ${s.caught_up} · lost ${s.lost}` : "") +
       (s.dropped_frames ? ` · display dropped ${s.dropped_frames}` : "");
     el.className = `badge ${s.degraded ? "bad" : (s.lost || s.caught_up ? "warn" : "")}`;
-    el.title = s.degraded ? "the real-time loop is running late right now" : "";
+    el.title = s.degraded
+      ? `the real-time loop is late right now: ${fmt(s.window_late_max_ms, 1)} ms, ${s.window_missed} samples missed in the last 0.5 s`
+      : "";
+    if (s.degraded) el.textContent = `REAL-TIME DEGRADED (${fmt(s.window_late_max_ms, 1)} ms late) · ` + el.textContent;
     $("clock").textContent = `t = ${fmt(st.state.t || 0, 1)} s · trial ${st.state.trial || 0}`;
   }
 
@@ -186,6 +194,14 @@
     lastMouse = null;
   }
   setInterval(flushMouse, 20);
+  // A silent server is shown, not hidden: no message for a second turns the loop badge red.
+  setInterval(() => {
+    if (st.connected && st.lastMessage && performance.now() - st.lastMessage > 1000) {
+      const el = $("loop");
+      el.textContent = `no data from the server for ${fmt((performance.now() - st.lastMessage) / 1000, 1)} s`;
+      el.className = "badge bad";
+    }
+  }, 250);
 
   $("support").onclick = () => send({ type: "support", on: !st.state.support });
   $("record").onclick = () => send({ type: "record", on: !st.state.recording });

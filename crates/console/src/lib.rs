@@ -38,13 +38,20 @@ pub async fn serve(
     stop: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let (tx, rx) = watch::channel(false);
-    let (router, _app) = server::router(cfg, rx);
+    let (router, app) = server::router(cfg, rx);
     axum::serve(listener, router)
         .with_graceful_shutdown(async move {
             stop.await;
             let _ = tx.send(true);
         })
-        .await
+        .await?;
+    // WebSocket connections are detached from the HTTP server: wait for their sessions to
+    // write their last rows and metrics (each ends within a tick of the shutdown signal).
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while app.active_sessions() > 0 && std::time::Instant::now() < deadline {
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    Ok(())
 }
 
 /// Binds `addr` and serves until Ctrl-C, calling `ready` with the bound address first.

@@ -143,7 +143,11 @@ impl SessionMetrics {
             self.open = false;
             return;
         };
-        let same = self.open && self.segments.last().is_some_and(|s| s.trial == trial && s.condition == cond);
+        let same = self.open
+            && self
+                .segments
+                .last()
+                .is_some_and(|s| s.trial == trial && s.condition == cond);
         if !same {
             self.segments.push(Segment {
                 trial,
@@ -267,7 +271,11 @@ mod tests {
         let mut m = SessionMetrics::new(1.0);
         for k in 0..200 {
             let t = k as f64 * 0.02;
-            let cond = if k < 100 { Condition::Manual } else { Condition::Supported(1) };
+            let cond = if k < 100 {
+                Condition::Manual
+            } else {
+                Condition::Supported(1)
+            };
             // φ = 1 during the warm-up of each segment, 0.1 after it.
             let phi = if k % 100 < 50 { 1.0 } else { 0.1 };
             m.push(1, t, Some(cond), phi, 0.0, 0.0);

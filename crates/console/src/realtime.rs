@@ -10,7 +10,7 @@
 //! thread and never blocks a tick.
 
 use crate::protocol::{controller_json, ClientMsg};
-use crate::recorder::{write_atomic, Recorder};
+use crate::recorder::Recorder;
 use crate::redesign::RedesignOutcome;
 use crate::session::{actuator_name, Driver, Notice, Session};
 use serde_json::{json, Value};
@@ -127,18 +127,55 @@ impl LoopStats {
         json!({
             "ticks": self.ticks,
             "samples": self.samples,
-            "late_p50_ms": self.quantile_ms(0.5),
-            "late_p99_ms": self.quantile_ms(0.99),
-            "late_p999_ms": self.quantile_ms(0.999),
-            "late_mean_ms": self.mean_late_ms(),
-            "late_max_ms": self.max_late_ms,
+            "late_p50_ms": round3(self.quantile_ms(0.5)),
+            "late_p99_ms": round3(self.quantile_ms(0.99)),
+            "late_p999_ms": round3(self.quantile_ms(0.999)),
+            "late_mean_ms": round3(self.mean_late_ms()),
+            "late_max_ms": round3(self.max_late_ms),
             "late_over_2ms": self.late_2ms,
             "caught_up": self.caught_up,
             "lost": self.lost,
-            "work_mean_us": self.sum_work_us / self.ticks.max(1) as f64,
-            "work_max_us": self.max_work_us,
+            "work_mean_us": round3(self.sum_work_us / self.ticks.max(1) as f64),
+            "work_max_us": round3(self.max_work_us),
             "dropped_frames": self.dropped_frames,
         })
+    }
+}
+
+fn round3(x: f64) -> f64 {
+    (x * 1e3).round() / 1e3
+}
+
+/// A tick later than this (ms), or any missed sample, marks the loop degraded on the page.
+pub const DEGRADED_LATE_MS: f64 = 5.0;
+
+/// What a tick does when it wakes `late` after its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TickPlan {
+    /// Samples to step now.
+    pub steps: usize,
+    /// Of those, the missed ones stepped back to back.
+    pub caught_up: usize,
+    /// Missed samples dropped (the clock is rebased to now).
+    pub lost: usize,
+}
+
+/// The catch-up policy: up to [`MAX_CATCH_UP`] missed periods are stepped at once, keeping
+/// simulated time equal to wall-clock time; beyond that they are dropped and counted.
+pub fn plan(late: Duration, h: Duration) -> TickPlan {
+    let behind = (late.as_secs_f64() / h.as_secs_f64()) as usize;
+    if behind > MAX_CATCH_UP {
+        TickPlan {
+            steps: 1,
+            caught_up: 0,
+            lost: behind,
+        }
+    } else {
+        TickPlan {
+            steps: 1 + behind,
+            caught_up: behind,
+            lost: 0,
+        }
     }
 }
 
@@ -230,6 +267,8 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
     let mut rows: Vec<Value> = Vec::with_capacity(MAX_CATCH_UP + 1);
     let mut io_failed = false;
     let stats = io.stats.clone();
+    // Worst lateness and missed samples since the last `stats` message.
+    let (mut win_late, mut win_behind) = (0.0f64, 0usize);
     'outer: loop {
         let now = Instant::now();
         if next > now {
@@ -238,7 +277,7 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
         let woke = Instant::now();
         let late = woke.saturating_duration_since(next);
         let late_ms = late.as_secs_f64() * 1e3;
-        let behind = (late.as_secs_f64() / h.as_secs_f64()) as usize;
+        let p = plan(late, h);
         let work_start = Instant::now();
         let mut changed = false;
         loop {
@@ -269,25 +308,29 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
                 Err(TryRecvError::Disconnected) => {
                     pending = None;
                     let _ = session.apply_redesign(RedesignOutcome::Refused("identification thread failed".into()));
-                    send(notice_json("error", "the identification thread failed; nothing applied"));
+                    send(notice_json(
+                        "error",
+                        "the identification thread failed; nothing applied",
+                    ));
                     changed = true;
                 }
                 Err(TryRecvError::Empty) => {}
             }
         }
-        let steps = if behind > MAX_CATCH_UP { 1 } else { 1 + behind };
+        win_late = win_late.max(late_ms);
+        win_behind += p.caught_up + p.lost;
         let mut st = stats.lock().unwrap_or_else(|e| e.into_inner());
         st.record(late_ms);
-        if behind > MAX_CATCH_UP {
-            st.lost += behind as u64;
+        st.lost += p.lost as u64;
+        st.caught_up += p.caught_up as u64;
+        if p.lost > 0 {
             next = woke + h;
         } else {
-            st.caught_up += behind as u64;
-            next += h * steps as u32;
+            next += h * p.steps as u32;
         }
         rows.clear();
         let (drv, act) = (driver_name(session.driver()), actuator_name(session.actuator()));
-        for _ in 0..steps {
+        for _ in 0..p.steps {
             let Some(s) = session.step() else { break };
             st.samples += 1;
             if !io_failed {
@@ -334,22 +377,30 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
             let mut sj = st.to_json();
             if let Some(o) = sj.as_object_mut() {
                 o.insert("type".into(), "stats".into());
-                o.insert("degraded".into(), (late_ms > 5.0 || behind > 0).into());
+                o.insert(
+                    "degraded".into(),
+                    (win_late > DEGRADED_LATE_MS || win_behind > 0).into(),
+                );
+                o.insert("window_late_max_ms".into(), round3(win_late).into());
+                o.insert("window_missed".into(), win_behind.into());
             }
+            (win_late, win_behind) = (0.0, 0);
             send(sj);
             last_state = Instant::now();
         }
         if changed || last_metrics.elapsed() >= Duration::from_secs(2) {
             let m = metrics_json(&session, &io, &st);
             drop(st);
-            let _ = write_atomic(&io.metrics_path, &pretty(&m));
+            let path = io.metrics_path.clone();
+            io.recorder.write_metrics(&path, pretty(&m));
             send(m);
             last_metrics = Instant::now();
         }
     }
     let st = io.stats.lock().map(|s| s.clone()).unwrap_or_default();
-    let _ = io.recorder.finish();
-    let _ = write_atomic(&io.metrics_path, &pretty(&metrics_json(&session, &io, &st)));
+    let last = pretty(&metrics_json(&session, &io, &st));
+    let path = io.metrics_path.clone();
+    let _ = io.recorder.finish(Some((&path, last)));
     session
 }
 
@@ -429,4 +480,47 @@ fn handle(
         },
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn late_ticks_catch_up_then_drop_and_the_histogram_quantiles_bound_the_data() {
+        let h = Duration::from_millis(20);
+        assert_eq!(
+            plan(Duration::from_micros(300), h),
+            TickPlan {
+                steps: 1,
+                caught_up: 0,
+                lost: 0
+            }
+        );
+        assert_eq!(
+            plan(Duration::from_millis(45), h),
+            TickPlan {
+                steps: 3,
+                caught_up: 2,
+                lost: 0
+            }
+        );
+        assert_eq!(plan(Duration::from_millis(20 * MAX_CATCH_UP as u64 + 5), h).lost, 0);
+        assert_eq!(
+            plan(Duration::from_millis(250), h),
+            TickPlan {
+                steps: 1,
+                caught_up: 0,
+                lost: 12
+            }
+        );
+        let mut st = LoopStats::default();
+        for k in 0..1000 {
+            st.record(if k % 100 == 0 { 7.3 } else { 0.12 });
+        }
+        assert!(st.quantile_ms(0.5) >= 0.12 && st.quantile_ms(0.5) <= 0.15 + 1e-9);
+        assert!(st.quantile_ms(0.999) >= 7.3 && st.quantile_ms(0.999) <= 7.35 + 1e-9);
+        assert_eq!(st.late_2ms, 10);
+        assert!((st.max_late_ms - 7.3).abs() < 1e-12);
+    }
 }

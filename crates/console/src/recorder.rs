@@ -1,19 +1,30 @@
-//! The session files: every sample appended to `<dir>/<id>.csv` and flushed to the operating
-//! system before it is shown on the page (a closed tab, a dropped connection, Ctrl-C or a
-//! crash of the server lose nothing already shown; the file is synced to disk once a second),
-//! and the metrics summary `<dir>/<id>-metrics.json`, replaced atomically (temp file + rename).
+//! The session files: every sample appended to `<dir>/<id>.csv` and handed to the operating
+//! system (one `write` per row, no user-space buffer) before it is shown on the page, so a
+//! closed tab, a dropped connection, Ctrl-C or a crash of the server lose nothing already
+//! shown; and the metrics summary `<dir>/<id>-metrics.json`, replaced atomically (temp file +
+//! rename).
 //!
-//! A session file is created new (`create_new`): an existing file is never overwritten.
+//! What may block for milliseconds (fsync of the CSV once a second, writing the metrics file)
+//! happens on a disk thread of the recorder, never on the real-time loop. A session file is
+//! created new (`create_new`): an existing file is never overwritten.
 
 use crate::session::Sample;
 use std::fs::{File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// CSV header; one row per sample (DESIGN.md §2 time-series format, `t` in seconds).
 pub const HEADER: &str =
     "t,trial,driver,actuator,mouse,v,u,excitation,theta,x,alpha,support,gain,recording,controller,fell,late_ms";
+
+enum DiskJob {
+    Sync,
+    Metrics(PathBuf, String),
+    Stop,
+}
 
 /// Appends samples to a session CSV.
 pub struct Recorder {
@@ -22,6 +33,10 @@ pub struct Recorder {
     line: String,
     rows: u64,
     last_sync: Instant,
+    disk: SyncSender<DiskJob>,
+    worker: Option<JoinHandle<()>>,
+    /// Jobs the disk thread could not take (it was busy); the next one catches up.
+    pub skipped: u64,
 }
 
 impl Recorder {
@@ -31,13 +46,43 @@ impl Recorder {
         let path = dir.join(format!("{id}.csv"));
         let mut file = OpenOptions::new().write(true).create_new(true).open(&path)?;
         writeln!(file, "{HEADER}")?;
+        let synced = file.try_clone()?;
+        let (disk, jobs) = sync_channel::<DiskJob>(4);
+        let worker = std::thread::Builder::new().name("washout-disk".into()).spawn(move || {
+            for job in jobs {
+                match job {
+                    DiskJob::Sync => {
+                        let _ = synced.sync_data();
+                    }
+                    DiskJob::Metrics(path, text) => {
+                        let _ = write_atomic(&path, &text);
+                    }
+                    DiskJob::Stop => break,
+                }
+            }
+            let _ = synced.sync_all();
+        })?;
         Ok(Recorder {
             path,
             file,
             line: String::with_capacity(256),
             rows: 0,
             last_sync: Instant::now(),
+            disk,
+            worker: Some(worker),
+            skipped: 0,
         })
+    }
+
+    fn job(&mut self, j: DiskJob) {
+        if let Err(TrySendError::Full(_)) = self.disk.try_send(j) {
+            self.skipped += 1;
+        }
+    }
+
+    /// Replaces the metrics file `path` with `text` (atomically, on the disk thread).
+    pub fn write_metrics(&mut self, path: &Path, text: String) {
+        self.job(DiskJob::Metrics(path.to_path_buf(), text));
     }
 
     pub fn path(&self) -> &Path {
@@ -78,15 +123,32 @@ impl Recorder {
         self.file.write_all(self.line.as_bytes())?;
         self.rows += 1;
         if self.last_sync.elapsed() >= Duration::from_secs(1) {
-            self.file.sync_data()?;
+            self.job(DiskJob::Sync);
             self.last_sync = Instant::now();
         }
         Ok(())
     }
 
-    /// Syncs the file to disk.
-    pub fn finish(&mut self) -> io::Result<()> {
+    /// Writes the final metrics (blocking: the session is over), syncs the CSV and stops the
+    /// disk thread.
+    pub fn finish(&mut self, metrics: Option<(&Path, String)>) -> io::Result<()> {
+        if let Some((path, text)) = metrics {
+            let _ = self.disk.send(DiskJob::Metrics(path.to_path_buf(), text));
+        }
+        let _ = self.disk.send(DiskJob::Stop);
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
         self.file.sync_all()
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        let _ = self.disk.send(DiskJob::Stop);
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
     }
 }
 

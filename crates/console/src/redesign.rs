@@ -101,7 +101,10 @@ impl ControllerInfo {
             ));
         }
         let poles = controller.poles().map_err(|e| e.to_string())?;
-        let slowest = poles.iter().map(|p| (p - C64::new(1.0, 0.0)).norm()).fold(f64::INFINITY, f64::min);
+        let slowest = poles
+            .iter()
+            .map(|p| (p - C64::new(1.0, 0.0)).norm())
+            .fold(f64::INFINITY, f64::min);
         Ok(ControllerInfo {
             id: 0,
             label,
@@ -152,7 +155,7 @@ pub struct RedesignJob {
 /// The result of a [`RedesignJob`].
 #[derive(Debug, Clone)]
 pub enum RedesignOutcome {
-    Applied(ControllerInfo),
+    Applied(Box<ControllerInfo>),
     Refused(String),
 }
 
@@ -253,7 +256,7 @@ impl RedesignJob {
         let mut info = ControllerInfo::from_design(d, &model, self.actuator, label);
         info.data_s = Some(self.seconds);
         info.notes = notes;
-        RedesignOutcome::Applied(info)
+        RedesignOutcome::Applied(Box::new(info))
     }
 }
 
@@ -283,7 +286,8 @@ pub fn bootstrap_force_controller(seed: u64, cfg: &RedesignConfig) -> Result<Con
     let seg: Vec<(f64, f64)> = r.trace.u.iter().zip(&r.trace.theta).map(|(&u, &y)| (u, y)).collect();
     let job = RedesignJob::new(&[(0, seg)], h, ActuatorKind::Force, None, cfg.clone())?;
     match job.run() {
-        RedesignOutcome::Applied(mut info) => {
+        RedesignOutcome::Applied(info) => {
+            let mut info = *info;
             info.label = format!(
                 "initial: {} of the simulated reference operator",
                 info.label.replace("manual control (force actuator)", "manual control")

@@ -70,6 +70,11 @@ impl App {
         self.rejected[i].fetch_add(1, Ordering::Relaxed) + 1
     }
 
+    /// Sessions running now.
+    pub fn active_sessions(&self) -> usize {
+        self.active.load(Ordering::SeqCst)
+    }
+
     /// The `/api/status` document.
     pub fn status(&self) -> Value {
         let sessions = self.sessions.lock().unwrap_or_else(|e| e.into_inner());
@@ -109,9 +114,18 @@ pub fn router(cfg: ConsoleConfig, shutdown: watch::Receiver<bool>) -> (Router, A
     });
     let r = Router::new()
         .route("/", get(|| async { Html(INDEX_HTML) }))
-        .route("/console.js", get(|| async { asset("text/javascript; charset=utf-8", CONSOLE_JS) }))
-        .route("/console.css", get(|| async { asset("text/css; charset=utf-8", CONSOLE_CSS) }))
-        .route("/api/status", get(|State(app): State<Arc<App>>| async move { Json(app.status()) }))
+        .route(
+            "/console.js",
+            get(|| async { asset("text/javascript; charset=utf-8", CONSOLE_JS) }),
+        )
+        .route(
+            "/console.css",
+            get(|| async { asset("text/css; charset=utf-8", CONSOLE_CSS) }),
+        )
+        .route(
+            "/api/status",
+            get(|State(app): State<Arc<App>>| async move { Json(app.status()) }),
+        )
         .route("/sessions/{file}", get(download))
         .route("/ws", get(upgrade))
         .with_state(app.clone());
@@ -119,7 +133,11 @@ pub fn router(cfg: ConsoleConfig, shutdown: watch::Receiver<bool>) -> (Router, A
 }
 
 fn asset(kind: &'static str, body: &'static str) -> Response {
-    ([(header::CONTENT_TYPE, kind), (header::CACHE_CONTROL, "no-cache")], body).into_response()
+    (
+        [(header::CONTENT_TYPE, kind), (header::CACHE_CONTROL, "no-cache")],
+        body,
+    )
+        .into_response()
 }
 
 /// `GET /sessions/<id>.csv` or `<id>-metrics.json`: a file of this server's sessions folder.
@@ -190,11 +208,14 @@ async fn connection(socket: WebSocket, app: Arc<App>) {
     scfg.seed = scfg.seed.wrapping_add(number);
     let session = Session::new(scfg.clone(), app.cfg.controllers.clone());
     let stats = Arc::new(Mutex::new(LoopStats::default()));
-    app.sessions.lock().unwrap_or_else(|e| e.into_inner()).push(SessionEntry {
-        id: id.clone(),
-        stats: stats.clone(),
-        running: true,
-    });
+    app.sessions
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .push(SessionEntry {
+            id: id.clone(),
+            stats: stats.clone(),
+            running: true,
+        });
     let (cmd_tx, cmd_rx) = std::sync::mpsc::channel();
     let (samples_tx, mut samples_rx) = tokio::sync::mpsc::channel::<Value>(256);
     let (events_tx, mut events_rx) = tokio::sync::mpsc::unbounded_channel::<Value>();

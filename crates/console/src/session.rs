@@ -314,7 +314,12 @@ impl Session {
 
     /// Makes the newest controller for the current actuator active.
     fn select_controller(&mut self) {
-        let want = self.controllers.iter().rev().find(|c| c.actuator == self.actuator).cloned();
+        let want = self
+            .controllers
+            .iter()
+            .rev()
+            .find(|c| c.actuator == self.actuator)
+            .cloned();
         self.active = want.and_then(|info| {
             let mut rt = ControllerRuntime::new(&info.controller, self.cfg.fade_s).ok()?;
             rt.set_support(self.support);
@@ -562,7 +567,7 @@ impl Session {
     pub fn apply_redesign(&mut self, outcome: RedesignOutcome) -> Result<Arc<ControllerInfo>, String> {
         self.redesign_running = false;
         let mut info = match outcome {
-            RedesignOutcome::Applied(info) => info,
+            RedesignOutcome::Applied(info) => *info,
             RedesignOutcome::Refused(why) => return Err(why),
         };
         if info.actuator != self.actuator {
