@@ -107,6 +107,7 @@
       $(`actuator-${a}`).disabled = s.driver === "simulated" && a !== "force";
     }
     $("alpha-shown").textContent = s.alpha_hidden ? "α hidden (drawn at random)" : "";
+    $("waiting").classList.toggle("hidden", !(s.waiting && !s.fallen));
     const f = $("fallen");
     if (s.fallen) { $("fallen-text").textContent = `${s.fallen}.`; f.classList.remove("hidden"); }
     else f.classList.add("hidden");
@@ -179,11 +180,12 @@
   // --- input ------------------------------------------------------------------------------------
   const scene = $("scene");
   let view = { cx: 380, cy: 330, scale: 300 };
-  let lastMouse = null, lastSent = 0;
+  let lastMouse = null, lastSent = 0, mouseX = null;
   scene.addEventListener("pointermove", (ev) => {
     const r = scene.getBoundingClientRect();
     const px = (ev.clientX - r.left) * (scene.width / r.width);
     lastMouse = (px - view.cx) / view.scale;
+    mouseX = lastMouse;
     const now = performance.now();
     if (now - lastSent >= 10) { flushMouse(); lastSent = now; }
   });
@@ -222,8 +224,10 @@
     const W = scene.width, H = scene.height;
     view.scale = Math.min(W / 2.4, H / 1.55);
     view.cx = W / 2; view.cy = H - 0.25 * view.scale;
-    const last = st.rows[st.rows.length - 1];
-    const alpha = last ? last[6] : 0.18, x = last ? last[4] : 0, theta = last ? last[5] : alpha;
+    // While a trial waits for the mouse, draw its upright start; otherwise the latest sample.
+    const last = st.state.waiting ? null : st.rows[st.rows.length - 1];
+    const a0 = st.state.alpha !== undefined ? st.state.alpha : 0.18;
+    const alpha = last ? last[6] : a0, x = last ? last[4] : 0, theta = last ? last[5] : a0 + 0.01;
     const gain = last ? last[7] : 0;
     const S = view.scale;
     const P = (wx, wy) => [view.cx + wx * S, view.cy - wy * S];
@@ -254,6 +258,12 @@
     // the true vertical through the joint, faint
     ctx.strokeStyle = "rgba(0,0,0,0.12)"; ctx.lineWidth = 1; ctx.setLineDash([4, 4]);
     ctx.beginPath(); ctx.moveTo(...P(jx, jy)); ctx.lineTo(...P(jx, jy + PEND)); ctx.stroke(); ctx.setLineDash([]);
+    // where the mouse is (the cart's command, servo)
+    if (mouseX !== null && st.state.driver !== "simulated") {
+      ctx.strokeStyle = "rgba(43,76,111,0.5)"; ctx.lineWidth = 2;
+      const mx = view.cx + mouseX * S;
+      ctx.beginPath(); ctx.moveTo(mx, view.cy + 0.12 * S); ctx.lineTo(mx, view.cy + 0.2 * S); ctx.stroke();
+    }
     // status text
     ctx.fillStyle = "#4a5560"; ctx.font = "13px system-ui, sans-serif";
     const s = st.state;

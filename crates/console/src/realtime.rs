@@ -12,7 +12,7 @@
 use crate::protocol::{controller_json, ClientMsg};
 use crate::recorder::Recorder;
 use crate::redesign::RedesignOutcome;
-use crate::session::{actuator_name, Driver, Notice, Session};
+use crate::session::{ActuatorKind, Driver, Notice, Session};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, TryRecvError};
@@ -214,6 +214,8 @@ fn state_json(s: &Session) -> Value {
         "min_record_s": s.config().redesign.min_record_s,
         "redesign_running": s.redesign_running(),
         "fallen": s.fallen(),
+        "waiting": s.waiting(),
+        "alpha": s.alpha(),
         "alpha_hidden": s.alpha_hidden(),
         "controller": s.controller().map(|c| c.id).unwrap_or(0),
     })
@@ -240,7 +242,7 @@ fn metrics_json(s: &Session, io: &LoopIo, stats: &LoopStats) -> Value {
         "controllers": controllers,
         "loop": stats.to_json(),
         "units": {
-            "v": if s.actuator() == crate::session::ActuatorKind::Servo { "m" } else { "N" },
+            "v": if s.actuator() == ActuatorKind::Servo { "m" } else { "N" },
             "theta": "rad"
         },
     })
@@ -329,12 +331,15 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
             next += h * p.steps as u32;
         }
         rows.clear();
-        let (drv, act) = (driver_name(session.driver()), actuator_name(session.actuator()));
+        let (sim, force) = (
+            session.driver() == Driver::Simulated,
+            session.actuator() == ActuatorKind::Force,
+        );
         for _ in 0..p.steps {
             let Some(s) = session.step() else { break };
             st.samples += 1;
             if !io_failed {
-                if let Err(e) = io.recorder.write(&s, drv, act, late_ms) {
+                if let Err(e) = io.recorder.write(&s, sim, force, late_ms) {
                     io_failed = true;
                     send(notice_json(
                         "error",
@@ -410,13 +415,6 @@ fn pretty(v: &Value) -> String {
     serde_json::to_string_pretty(&v).unwrap_or_default() + "\n"
 }
 
-pub fn driver_name(d: Driver) -> &'static str {
-    match d {
-        Driver::Human => "human",
-        Driver::Simulated => "simulated",
-    }
-}
-
 /// Applies a page command; returns whether the state changed.
 fn handle(
     s: &mut Session,
@@ -427,8 +425,9 @@ fn handle(
     let refuse = |why: String| send(notice_json("warn", &why));
     match m {
         ClientMsg::Mouse { x } => {
+            let was = s.waiting();
             s.set_mouse(x);
-            return false;
+            return was != s.waiting();
         }
         ClientMsg::Support { on } => {
             if let Err(why) = s.set_support(on) {

@@ -16,9 +16,14 @@ use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// CSV header; one row per sample (DESIGN.md §2 time-series format, `t` in seconds).
+/// CSV header; one row per sample, every cell a number (DESIGN.md §2 time-series format, so
+/// `washout identify` reads it directly). `t` is the session's simulated time (s), which
+/// pauses while a trial waits for the mouse or after a fall; `simulated` is 1 when the
+/// simulated operator drives, `force` 1 for the force actuator (0: position servo); `support`,
+/// `recording`, `fell` are 0/1; `controller` is the active controller's id (0: none);
+/// `late_ms` is how late the loop woke for that sample.
 pub const HEADER: &str =
-    "t,trial,driver,actuator,mouse,v,u,excitation,theta,x,alpha,support,gain,recording,controller,fell,late_ms";
+    "t,trial,simulated,force,mouse,v,u,excitation,theta,x,alpha,support,gain,recording,controller,fell,late_ms";
 
 enum DiskJob {
     Sync,
@@ -95,7 +100,7 @@ impl Recorder {
     }
 
     /// Writes one row with a single `write` call (no user-space buffer is left holding it).
-    pub fn write(&mut self, s: &Sample, driver: &str, actuator: &str, late_ms: f64) -> io::Result<()> {
+    pub fn write(&mut self, s: &Sample, simulated: bool, force: bool, late_ms: f64) -> io::Result<()> {
         use std::fmt::Write as _;
         self.line.clear();
         let b = |v: bool| if v { 1 } else { 0 };
@@ -104,8 +109,8 @@ impl Recorder {
             "{:.2},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.7},{:.6},{:.6},{},{:.4},{},{},{},{:.3}",
             s.t,
             s.trial,
-            driver,
-            actuator,
+            b(simulated),
+            b(force),
             s.mouse,
             s.v,
             s.u,
@@ -223,7 +228,7 @@ mod tests {
             theta: 0.19,
             ..Default::default()
         };
-        r.write(&s, "human", "servo", 0.1).unwrap();
+        r.write(&s, false, false, 0.1).unwrap();
         let text = std::fs::read_to_string(r.path()).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2);

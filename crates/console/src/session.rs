@@ -45,6 +45,9 @@ pub enum Driver {
 /// about 0.1 s, fast against the pendulum's 0.24 s time constant.
 pub const SERVO: (f64, f64) = (20.0, 0.7);
 
+/// How close (m, horizontally) the mouse must come to the cart to start a person's trial.
+pub const PICK_UP: f64 = 0.05;
+
 /// Settings of a session.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SessionConfig {
@@ -154,6 +157,7 @@ pub struct Session {
     alpha_hidden: bool,
     operator: Option<Operator>,
     mouse: f64,
+    waiting: bool,
     fallen: Option<String>,
     support: bool,
     controllers: Vec<Arc<ControllerInfo>>,
@@ -195,6 +199,7 @@ impl Session {
             alpha_hidden: false,
             operator: None,
             mouse: 0.0,
+            waiting: false,
             fallen: None,
             support: false,
             controllers,
@@ -235,6 +240,12 @@ impl Session {
     }
     pub fn alpha_hidden(&self) -> bool {
         self.alpha_hidden
+    }
+    /// Is the trial waiting for the person to bring the mouse to the cart? (A person's trial
+    /// starts when the mouse is within [`PICK_UP`] of the cart, so it neither falls before they
+    /// are ready nor jerks toward a far-away mouse.)
+    pub fn waiting(&self) -> bool {
+        self.waiting
     }
     /// Why the current trial ended, if it did.
     pub fn fallen(&self) -> Option<&str> {
@@ -295,6 +306,7 @@ impl Session {
             ActuatorKind::Servo => 0.0,
         };
         self.fallen = None;
+        self.waiting = self.driver == Driver::Human;
         self.operator = (self.driver == Driver::Simulated).then(|| {
             let seed = self.cfg.seed.wrapping_mul(1_000_003).wrapping_add(self.trial as u64);
             Operator::new(
@@ -338,6 +350,9 @@ impl Session {
     pub fn set_mouse(&mut self, x: f64) {
         if x.is_finite() {
             self.mouse = x.clamp(-5.0, 5.0);
+            if self.waiting && (self.mouse - self.s[0] * self.alpha.cos()).abs() < PICK_UP {
+                self.waiting = false;
+            }
         }
     }
 
@@ -424,10 +439,10 @@ impl Session {
         Ok(())
     }
 
-    /// One sampling interval. Returns `None` while the trial has ended (after a fall), until
-    /// [`reset`](Self::reset).
+    /// One sampling interval. Returns `None` while the trial waits for the person's mouse
+    /// ([`waiting`](Self::waiting)) and after a fall, until [`reset`](Self::reset).
     pub fn step(&mut self) -> Option<Sample> {
-        if self.fallen.is_some() {
+        if self.fallen.is_some() || self.waiting {
             return None;
         }
         let h = self.cfg.h;

@@ -156,8 +156,13 @@ async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
     assert_eq!(st["rejected"]["binary"], json!(1));
     assert_eq!(st["rejected"]["oversized"], json!(2));
     assert_eq!(st["sessions_refused"], json!(1));
-    let rows_a = check_csv(&dir.path().join(format!("{id_a}.csv")));
+    let csv_a = dir.path().join(format!("{id_a}.csv"));
+    let rows_a = check_csv(&csv_a);
     assert!(rows_a >= 50, "{rows_a} rows");
+    // Every column is a number: the identification reader takes the file as it is.
+    let all: Vec<String> = washout_console::recorder::HEADER.split(',').map(String::from).collect();
+    let data = washout_ident::csvio::read_csv(&csv_a, &["u".to_string()], &all, None).expect("numeric CSV");
+    assert_eq!(data.len(), rows_a);
     let m: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join(format!("{id_a}-metrics.json"))).unwrap())
             .unwrap();

@@ -77,6 +77,13 @@ fn without_a_controller_support_is_refused_and_redesign_explains_what_is_missing
     let why = s.redesign_job().unwrap_err();
     assert!(why.contains("nothing recorded"), "{why}");
     s.set_recording(true);
+    assert!(
+        s.waiting() && s.step().is_none(),
+        "a person's trial waits for the mouse"
+    );
+    s.set_mouse(0.3);
+    assert!(s.waiting(), "a mouse far from the cart does not start it");
+    s.set_mouse(0.01);
     for _ in 0..250 {
         s.step();
     }
@@ -88,6 +95,7 @@ fn without_a_controller_support_is_refused_and_redesign_explains_what_is_missing
 #[test]
 fn the_servo_cart_follows_the_mouse_and_an_unbalanced_pendulum_falls_until_reset() {
     let mut s = human(washout_console::ActuatorKind::Servo);
+    s.set_mouse(0.0);
     s.set_mouse(0.3);
     let mut last = None;
     while let Some(x) = s.step() {
@@ -102,6 +110,8 @@ fn the_servo_cart_follows_the_mouse_and_an_unbalanced_pendulum_falls_until_reset
     let trial = s.trial();
     s.reset();
     assert_eq!(s.trial(), trial + 1);
+    assert!(s.step().is_none(), "the new trial waits for the mouse at the cart");
+    s.set_mouse(0.02);
     let first = s.step().unwrap();
     assert!((first.theta - s.alpha() - 0.01).abs() < 1e-12 && first.x == 0.0);
 }
@@ -157,6 +167,7 @@ fn the_supervisor_fades_support_out_when_the_pendulum_leaves_the_envelope() {
     // A person who lets go: switch to the mouse (force actuator, mouse at the centre: no force).
     s.set_driver(Driver::Human);
     s.set_support(true).unwrap();
+    s.set_mouse(0.0);
     let mut faded = false;
     while let Some(x) = s.step() {
         if !x.support {
