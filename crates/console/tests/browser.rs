@@ -187,6 +187,17 @@ async fn the_page_balances_records_and_redesigns_in_headless_chromium() {
         "simulated operator with controller #1",
     )
     .await;
+    // Identify and redesign before anything is recorded: refused, with the reason on the page.
+    c.find(Locator::Id("redesign")).await.unwrap().click().await.unwrap();
+    wait_js(
+        &c,
+        "window.washout.notices.some(n => n.text.includes('refused') && n.text.includes('nothing recorded'))",
+        5.0,
+        "the refusal explained",
+    )
+    .await;
+    // Some manual control first, so the metrics compare with and without support.
+    tokio::time::sleep(Duration::from_secs(6)).await;
     c.find(Locator::Id("support")).await.unwrap().click().await.unwrap();
     wait_js(
         &c,
@@ -248,6 +259,9 @@ async fn the_page_balances_records_and_redesigns_in_headless_chromium() {
     )
     .await;
     tokio::time::sleep(Duration::from_secs(4)).await;
+    let table = js(&c, "return document.getElementById('metrics').innerText;").await;
+    let table = table.as_str().unwrap();
+    assert!(table.contains("manual") && table.contains("support #1"), "{table}");
     let loop_badge = js(&c, "return document.getElementById('loop').textContent;").await;
     println!("loop badge: {loop_badge}");
 
