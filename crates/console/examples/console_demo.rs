@@ -6,6 +6,9 @@
 //! `cargo run --release -p washout-console --example console_demo -- [MANUAL_S] [RECORD_S] [TUNED_S] [DIR] [SEED]`
 //! (defaults 60 60 60 sessions 0).
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use futures_util::{SinkExt, StreamExt};
 use serde_json::Value;
 use std::sync::Arc;
@@ -59,12 +62,8 @@ async fn main() {
         },
         controllers: vec![Arc::new(boot)],
     };
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(washout_console::serve(listener, cfg, async {
-        let _ = stop_rx.await;
-    }));
+    let server = common::Server::start(cfg).await;
+    let addr = server.addr;
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
         .await
         .unwrap();
@@ -83,8 +82,7 @@ async fn main() {
     run_for(&mut ws, tuned, &mut metrics).await;
     let _ = ws.close(None).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let _ = stop_tx.send(());
-    server.await.unwrap().unwrap();
+    server.stop().await;
     let session = metrics["session"].as_str().unwrap_or("?").to_string();
     let file = dir.join(format!("{session}-metrics.json"));
     let m: Value = std::fs::read_to_string(&file)

@@ -5,6 +5,9 @@
 //! `cargo run --release -p washout-console --example console_load -- [SESSIONS] [HOGS] [SECONDS]`
 //! (defaults 4, 2, 60).
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use futures_util::{SinkExt, StreamExt};
 use serde_json::Value;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -30,12 +33,8 @@ async fn main() {
         },
         controllers: vec![Arc::new(boot)],
     };
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(washout_console::serve(listener, cfg, async {
-        let _ = stop_rx.await;
-    }));
+    let server = common::Server::start(cfg).await;
+    let addr = server.addr;
     let spin = Arc::new(AtomicBool::new(true));
     let hog_threads: Vec<_> = (0..hogs)
         .map(|_| {
@@ -80,17 +79,8 @@ async fn main() {
         let _ = h.join();
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let status = {
-        use tokio::io::{AsyncReadExt, AsyncWriteExt};
-        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-        s.write_all(b"GET /api/status HTTP/1.0\r\n\r\n").await.unwrap();
-        let mut buf = Vec::new();
-        s.read_to_end(&mut buf).await.unwrap();
-        let text = String::from_utf8_lossy(&buf).to_string();
-        serde_json::from_str::<Value>(text.split("\r\n\r\n").nth(1).unwrap()).unwrap()
-    };
-    let _ = stop_tx.send(());
-    server.await.unwrap().unwrap();
+    let status = common::status(addr).await;
+    server.stop().await;
     println!("{sessions} sessions, {hogs} spinning threads, {seconds} s; rows shown on the pages: {shown}");
     println!("all loops: {}", status["loop"]);
     for s in status["sessions"].as_array().unwrap() {

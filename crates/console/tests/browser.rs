@@ -7,6 +7,9 @@
 //! Skips (with a message saying so) only when no Chromium/ChromeDriver is installed; the
 //! paths can be given by WASHOUT_CHROMIUM and WASHOUT_CHROMEDRIVER.
 
+mod common;
+
+use common::{status, Server};
 use fantoccini::actions::{InputSource, MouseActions, PointerAction};
 use fantoccini::{Client, ClientBuilder, Locator};
 use serde_json::{json, Value};
@@ -92,12 +95,8 @@ async fn the_page_balances_records_and_redesigns_in_headless_chromium() {
         },
         controllers: vec![Arc::new(boot)],
     };
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let url = format!("http://{}/", listener.local_addr().unwrap());
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(washout_console::serve(listener, cfg, async {
-        let _ = stop_rx.await;
-    }));
+    let server = Server::start(cfg).await;
+    let url = format!("http://{}/", server.addr);
 
     // ChromeDriver and a headless Chromium with an empty profile and no background networking.
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -278,7 +277,7 @@ async fn the_page_balances_records_and_redesigns_in_headless_chromium() {
     let start = Instant::now();
     let metrics = dir.path().join(format!("{session}-metrics.json"));
     loop {
-        let status: Value = http_status(&url).await;
+        let status = status(server.addr).await;
         if status["sessions_active"] == json!(0) || start.elapsed() > Duration::from_secs(10) {
             assert_eq!(status["sessions_active"], json!(0), "{status}");
             println!("server status: {status}");
@@ -296,21 +295,5 @@ async fn the_page_balances_records_and_redesigns_in_headless_chromium() {
         "metrics count every row"
     );
     println!("metrics: {}", m["conditions"]);
-    let _ = stop_tx.send(());
-    server.await.unwrap().unwrap();
-}
-
-/// GET /api/status over a plain TCP connection (HTTP/1.0, no client crate needed).
-async fn http_status(url: &str) -> Value {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let addr = url.trim_start_matches("http://").trim_end_matches('/');
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    s.write_all(format!("GET /api/status HTTP/1.0\r\nHost: {addr}\r\n\r\n").as_bytes())
-        .await
-        .unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let text = String::from_utf8_lossy(&buf);
-    let body = text.split("\r\n\r\n").nth(1).unwrap_or("");
-    serde_json::from_str(body).unwrap_or(Value::Null)
+    server.stop().await;
 }

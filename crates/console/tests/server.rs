@@ -2,6 +2,9 @@
 //! session, a tab beyond the limit gets a clear refusal, an oversized frame ends only its own
 //! connection, the session files are complete after a dropped connection and after shutdown.
 
+mod common;
+
+use common::{get, status, Server};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
@@ -29,32 +32,7 @@ async fn next_of(ws: &mut Ws, kind: &str, secs: u64) -> Option<Value> {
     }
 }
 
-async fn status(addr: &str) -> Value {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    s.write_all(format!("GET /api/status HTTP/1.0\r\nHost: {addr}\r\n\r\n").as_bytes())
-        .await
-        .unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let text = String::from_utf8_lossy(&buf).to_string();
-    serde_json::from_str(text.split("\r\n\r\n").nth(1).unwrap()).unwrap()
-}
-
-async fn get(addr: &str, path: &str) -> (u16, String) {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    s.write_all(format!("GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").as_bytes())
-        .await
-        .unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let text = String::from_utf8_lossy(&buf).to_string();
-    let code = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    (code, text.split("\r\n\r\n").nth(1).unwrap_or("").to_string())
-}
-
-async fn wait_inactive(addr: &str) -> Value {
+async fn wait_inactive(addr: std::net::SocketAddr) -> Value {
     let start = Instant::now();
     loop {
         let s = status(addr).await;
@@ -98,12 +76,8 @@ async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
         },
         controllers: Vec::new(),
     };
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap().to_string();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(washout_console::serve(listener, cfg, async {
-        let _ = stop_rx.await;
-    }));
+    let mut server = Server::start(cfg).await;
+    let addr = server.addr;
     let url = format!("ws://{addr}/ws");
 
     let (mut a, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
@@ -150,7 +124,7 @@ async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
     // An oversized frame (over the 64 KiB protocol limit) ends that connection only.
     let _ = a.send(Message::Text("y".repeat(100_000).into())).await;
     assert!(next_of(&mut a, "never", 5).await.is_none(), "connection closed");
-    let st = wait_inactive(&addr).await;
+    let st = wait_inactive(addr).await;
     assert_eq!(st["rejected"]["malformed"], json!(3), "{st}");
     assert_eq!(st["rejected"]["out_of_range"], json!(1));
     assert_eq!(st["rejected"]["binary"], json!(1));
@@ -169,13 +143,13 @@ async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
     assert_eq!(m["rows"], json!(rows_a));
 
     // The download route serves the CSV and nothing outside the sessions folder.
-    let (code, body) = get(&addr, &format!("/sessions/{id_a}.csv")).await;
+    let (code, body) = get(addr, &format!("/sessions/{id_a}.csv")).await;
     assert_eq!(code, 200);
     assert_eq!(body.lines().count(), rows_a + 1);
-    assert_eq!(get(&addr, "/sessions/..%2Fsecret.csv").await.0, 404);
-    assert_eq!(get(&addr, "/sessions/nope.txt").await.0, 404);
-    assert_eq!(get(&addr, "/").await.0, 200);
-    assert!(get(&addr, "/console.js").await.1.contains("WebSocket"));
+    assert_eq!(get(addr, "/sessions/..%2Fsecret.csv").await.0, 404);
+    assert_eq!(get(addr, "/sessions/nope.txt").await.0, 404);
+    assert_eq!(get(addr, "/").await.0, 200);
+    assert!(get(addr, "/console.js").await.1.contains("WebSocket"));
 
     // The slot is free again; a new tab is served; shutdown ends it with complete files.
     let (mut c, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
@@ -185,13 +159,11 @@ async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
         .to_string();
     assert_ne!(id_c, id_a);
     assert!(next_of(&mut c, "samples", 5).await.is_some());
-    stop_tx.send(()).unwrap();
+    server.signal_stop();
     let bye = next_of(&mut c, "notice", 5).await.expect("shutdown notice");
     assert!(bye["text"].as_str().unwrap().contains("shutting down"), "{bye}");
-    tokio::time::timeout(Duration::from_secs(10), server)
+    tokio::time::timeout(Duration::from_secs(10), server.stop())
         .await
-        .unwrap()
-        .unwrap()
         .unwrap();
     let rows_c = check_csv(&dir.path().join(format!("{id_c}.csv")));
     let m: Value =
