@@ -167,6 +167,17 @@ impl SessionMetrics {
         }
     }
 
+    /// RMS(θ − α) of manual control over the session and the time it covers (s), without
+    /// allocating.
+    pub fn manual_rms(&self) -> Option<(f64, f64)> {
+        let (mut ss, mut n) = (0.0, 0u64);
+        for s in self.segments.iter().filter(|s| s.condition == Condition::Manual) {
+            ss += s.moments.sum_phi2;
+            n += s.moments.n;
+        }
+        (n > 0).then(|| ((ss / n as f64).sqrt(), n as f64 * self.h))
+    }
+
     pub fn segments(&self) -> &[Segment] {
         &self.segments
     }

@@ -11,10 +11,15 @@ use washout_core::washout::{self, WashoutDesign};
 use washout_core::{StateSpace, C64};
 use washout_ident::subspace::{identify, Options};
 use washout_ident::IoData;
-use washout_sim::experiment::checked_design;
+use washout_sim::experiment::{checked_design_with, OBSERVER_R};
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::InclinedPendulum;
 use washout_sim::sampled::{run, RunConfig};
+
+/// Standard deviation of θ in the reference operator's identification record (manual control
+/// with the 0.05 N excitation; 0.028–0.035 rad over 8 seeds): the amplitude at which the
+/// experiment's observer weight [`OBSERVER_R`] was chosen.
+pub const THETA_REF: f64 = 0.03;
 
 /// Settings of identification and redesign (defaults: those of `washout experiment`).
 #[derive(Debug, Clone, PartialEq)]
@@ -213,6 +218,18 @@ impl RedesignJob {
         self.seconds
     }
 
+    /// Variance of θ about each segment's mean, pooled over the segments.
+    pub fn theta_var(&self) -> f64 {
+        let (mut ss, mut n) = (0.0, 0usize);
+        for d in &self.data {
+            let y = d.y.column(0);
+            let m = y.mean();
+            ss += y.iter().map(|v| (v - m) * (v - m)).sum::<f64>();
+            n += y.len();
+        }
+        ss / n.max(1) as f64
+    }
+
     /// Identifies the manual control system (SSARX) and designs a checked washout controller.
     pub fn run(self) -> RedesignOutcome {
         let opts = Options {
@@ -227,7 +244,14 @@ impl RedesignJob {
         };
         let model = id.model;
         let mut notes = Vec::new();
-        let Some(d) = checked_design(&model, self.cfg.keep, &mut notes, "redesign") else {
+        // The observer's measurement weight is a variance (rad²): scaled with the recorded
+        // variance of θ, the design does not depend on how large the person's motion is (a
+        // calm person on the servo moves θ ten times less than the reference operator).
+        let r_obs = OBSERVER_R * (self.theta_var() / (THETA_REF * THETA_REF));
+        if !(r_obs.is_finite() && r_obs > 0.0) {
+            return RedesignOutcome::Refused("the recorded θ does not vary: nothing to identify".into());
+        }
+        let Some(d) = checked_design_with(&model, self.cfg.keep, r_obs, &mut notes, "redesign") else {
             let why = notes
                 .iter()
                 .rev()

@@ -45,6 +45,13 @@ pub enum Driver {
 /// about 0.1 s, fast against the pendulum's 0.24 s time constant.
 pub const SERVO: (f64, f64) = (20.0, 0.7);
 
+/// Window of the performance supervisor (s).
+pub const PERF_WINDOW_S: f64 = 10.0;
+/// Support is faded out when RMS(θ − α) over the window exceeds manual control's by this factor.
+pub const PERF_RATIO: f64 = 1.5;
+/// Manual control needed before the performance supervisor compares (s).
+pub const PERF_MIN_MANUAL_S: f64 = 10.0;
+
 /// How close (m, horizontally) the mouse must come to the cart to start a person's trial.
 pub const PICK_UP: f64 = 0.05;
 
@@ -171,6 +178,8 @@ pub struct Session {
     alpha_rng: ChaCha8Rng,
     metrics: SessionMetrics,
     notices: Vec<Notice>,
+    perf: std::collections::VecDeque<f64>,
+    perf_sum: f64,
 }
 
 impl Session {
@@ -213,6 +222,8 @@ impl Session {
             alpha_rng: ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(31).wrapping_add(11)),
             metrics: SessionMetrics::new(2.0),
             notices: Vec::new(),
+            perf: std::collections::VecDeque::with_capacity(512),
+            perf_sum: 0.0,
             cfg,
         };
         if s.driver == Driver::Simulated {
@@ -507,6 +518,7 @@ impl Session {
             _ => None,
         };
         self.metrics.push(self.trial, t, cond, phi, v, u);
+        self.watch_performance(cond, phi, t);
         self.f_applied = v + u;
         self.s = self.plant.step(&s, self.f_applied, h, self.cfg.substeps);
         self.k += 1;
@@ -539,6 +551,45 @@ impl Session {
             controller: ctrl_id,
             fell,
         })
+    }
+
+    /// The performance supervisor (DESIGN.md §6: checks on the identified model are not
+    /// enough): with full support, RMS(θ − α) over the last [`PERF_WINDOW_S`] is compared with
+    /// manual control's in this session; above [`PERF_RATIO`] times it the support is faded out
+    /// and the person told why. Needs [`PERF_MIN_MANUAL_S`] of manual control to compare with.
+    fn watch_performance(&mut self, cond: Option<Condition>, phi: f64, t: f64) {
+        let Some(Condition::Supported(id)) = cond else {
+            self.perf.clear();
+            self.perf_sum = 0.0;
+            return;
+        };
+        let n = (PERF_WINDOW_S / self.cfg.h).round() as usize;
+        self.perf.push_back(phi * phi);
+        self.perf_sum += phi * phi;
+        while self.perf.len() > n {
+            self.perf_sum -= self.perf.pop_front().unwrap_or(0.0);
+        }
+        if self.perf.len() < n || self.k % 25 != 0 {
+            return;
+        }
+        let Some((manual, secs)) = self.metrics.manual_rms() else {
+            return;
+        };
+        let rms = (self.perf_sum.max(0.0) / n as f64).sqrt();
+        if secs >= PERF_MIN_MANUAL_S && rms > PERF_RATIO * manual {
+            if let Some(a) = self.active.as_mut() {
+                a.rt.set_support(false);
+            }
+            self.support = false;
+            self.perf.clear();
+            self.perf_sum = 0.0;
+            self.notices.push(Notice::Warn(format!(
+                "performance supervisor: with controller #{id}, RMS(θ − α) over the last {PERF_WINDOW_S:.0} s \
+                 is {rms:.4} rad, {:.1}× manual control's {manual:.4} rad: support faded out at t = {t:.1} s. \
+                 Record again (support off, or on with care) and identify and redesign",
+                rms / manual
+            )));
+        }
     }
 
     fn trim_record(&mut self) {

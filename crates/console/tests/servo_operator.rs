@@ -117,7 +117,7 @@ fn moments(xs: &[Sample]) -> (f64, f64) {
 }
 
 #[test]
-fn a_synthetic_person_on_the_servo_gets_a_washout_controller_that_does_not_hurt() {
+fn a_synthetic_person_on_the_servo_gets_a_washout_controller_that_reduces_vibration() {
     let started = std::time::Instant::now();
     for seed in 0..3u64 {
         let mut s = Session::new(
@@ -196,9 +196,11 @@ fn a_synthetic_person_on_the_servo_gets_a_washout_controller_that_does_not_hurt(
         );
         // 60 s less the 1 s fade and the 2 s warm-up of the segment.
         assert!((sup.seconds - 57.0).abs() < 0.1, "seed {seed}: {sup:?}");
+        // The observer weight scales with the recorded variance of θ: for this calm person
+        // (RMS 0.002 rad, a tenth of the reference operator's) the support still acts.
         assert!(
-            ratio_clean < 1.1 && ratio < 1.1,
-            "seed {seed}: the support made the vibration worse: RMS {:.5} vs {clean_rms:.5} without excitation, \
+            ratio_clean < 0.95 && ratio < 0.95,
+            "seed {seed}: the support did not reduce the vibration: RMS {:.5} vs {clean_rms:.5} without excitation, \
              {:.5} with",
             sup.rms_theta,
             man.rms_theta
@@ -212,4 +214,51 @@ fn a_synthetic_person_on_the_servo_gets_a_washout_controller_that_does_not_hurt(
         );
     }
     println!("runtime {:.2} s", started.elapsed().as_secs_f64());
+}
+
+/// A noisier person (20 mm remnant, RMS(θ − α) ≈ 0.02 rad like the reference operator) for
+/// whom the design passes every check on the identified model and still makes the real loop
+/// worse (person seed 1002): the performance supervisor must catch it and fade the support out.
+#[test]
+fn a_design_that_hurts_the_real_loop_is_faded_out_by_the_performance_supervisor() {
+    let mut s = Session::new(
+        SessionConfig {
+            seed: 2,
+            ..Default::default()
+        },
+        Vec::new(),
+    );
+    let mut person = SyntheticPerson::new(
+        Person {
+            remnant: 0.02,
+            ..PERSON
+        },
+        1002,
+    );
+    s.set_mouse(0.0);
+    balance(&mut s, &mut person, 30.0, "manual");
+    s.set_recording(true);
+    balance(&mut s, &mut person, 40.0, "recording");
+    s.set_recording(false);
+    let job = s.redesign_job().expect("40 s recorded");
+    let info = s.apply_redesign(job.run()).expect("the checks on the model pass");
+    assert!(info.modulus_margin.unwrap() >= 0.3);
+    s.take_notices();
+    s.set_support(true).unwrap();
+    let h = s.config().h;
+    let mut faded_at = None;
+    for k in 0..(60.0 / h) as usize {
+        let Some(x) = s.step() else { break };
+        let m = person.look(&x, h);
+        s.set_mouse(m);
+        if faded_at.is_none() && !s.support_requested() {
+            faded_at = Some(k as f64 * h);
+        }
+    }
+    let notices = format!("{:?}", s.take_notices());
+    let t = faded_at.unwrap_or_else(|| panic!("support stayed on: {notices}"));
+    assert!(notices.contains("performance supervisor"), "{notices}");
+    // Faded within the window after the support reached full gain (1 s fade + 10 s window).
+    assert!(t < 25.0, "faded out after {t} s");
+    println!("faded out {t:.1} s after support on: {notices}");
 }

@@ -39,6 +39,11 @@ fn identify_and_redesign_with_the_simulated_operator_reduces_vibration_without_b
         assert_eq!(info.id, 2);
         s.set_recording(false);
         steps(&mut s, 60.0);
+        assert!(
+            s.support_requested(),
+            "seed {seed}: no supervisor faded the support: {:?}",
+            s.take_notices()
+        );
         let sum = s.metrics().summary();
         let get = |c: Condition| sum.iter().find(|x| x.condition == c.name()).unwrap().clone();
         let (man, tuned) = (get(Condition::Manual), get(Condition::Supported(2)));

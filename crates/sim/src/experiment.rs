@@ -105,8 +105,11 @@ fn record(r: &RunResult, from: usize, dt: f64) -> Option<IoData> {
     .ok()
 }
 
-/// Modal LQG washout design with state weight `q`.
-fn modal_design(model: &StateSpace, q: f64, keep: f64) -> washout_core::Result<WashoutDesign> {
+/// Observer measurement weight of the modal LQG design (the experiment's, DESIGN.md §6).
+pub const OBSERVER_R: f64 = 0.1;
+
+/// Modal LQG washout design with state weight `q` and observer measurement weight `r_obs`.
+fn modal_design(model: &StateSpace, q: f64, keep: f64, r_obs: f64) -> washout_core::Result<WashoutDesign> {
     let sel = ModeSelection {
         keep_near_steady_state: keep,
         max_damping: None,
@@ -120,7 +123,7 @@ fn modal_design(model: &StateSpace, q: f64, keep: f64) -> washout_core::Result<W
             }),
             observer: ObserverChoice::Modal(ModalSpec {
                 select: sel,
-                target: ModalTarget::Lqr { q: 1.0, r: 0.1 },
+                target: ModalTarget::Lqr { q: 1.0, r: r_obs },
             }),
         },
     )
@@ -133,9 +136,20 @@ pub const MIN_MODULUS_MARGIN: f64 = 0.3;
 /// modulus margin ≥ [`MIN_MODULUS_MARGIN`], controller poles inside |z| < 0.995, peak
 /// controller gain < 50; the state weight is cut 3× until one does (at most 8 times).
 pub fn checked_design(model: &StateSpace, keep: f64, notes: &mut Vec<String>, phase: &str) -> Option<WashoutDesign> {
+    checked_design_with(model, keep, OBSERVER_R, notes, phase)
+}
+
+/// [`checked_design`] with the observer's measurement weight given.
+pub fn checked_design_with(
+    model: &StateSpace,
+    keep: f64,
+    r_obs: f64,
+    notes: &mut Vec<String>,
+    phase: &str,
+) -> Option<WashoutDesign> {
     let mut q = 1.0;
     for _ in 0..9 {
-        match modal_design(model, q, keep) {
+        match modal_design(model, q, keep, r_obs) {
             Ok(d)
                 if d.diagnostics.closed_loop_stable
                     && d.diagnostics.peak_gain < 50.0
