@@ -215,6 +215,12 @@
     const v = parseFloat($("alpha-value").value);
     if (isFinite(v)) send({ type: "alpha", value: v });
   };
+  // Keyboard: s support, r record, i identify and redesign, Enter reset (not while typing).
+  document.addEventListener("keydown", (ev) => {
+    if (ev.target instanceof HTMLInputElement || ev.ctrlKey || ev.metaKey || ev.altKey) return;
+    const act = { s: "support", r: "record", i: "redesign", Enter: "reset" }[ev.key];
+    if (act && !$(act).disabled) { $(act).click(); ev.preventDefault(); }
+  });
   for (const d of ["human", "simulated"]) $(`driver-${d}`).onchange = () => send({ type: "driver", value: d });
   for (const a of ["servo", "force"]) $(`actuator-${a}`).onchange = () => send({ type: "actuator", value: a });
 

@@ -9,9 +9,10 @@
 //! * [`session`] — one session sample by sample (plant, mouse or simulated operator, support
 //!   with fade and supervisor, recording), no clocks or sockets;
 //! * [`redesign`] — identify and redesign, with the experiment's checks, off the real-time path;
+//! * [`supervisor`] — the envelope and performance supervisors that fade the support out;
 //! * [`metrics`] — RMS(θ − α), std(v), mean u per segment with and without support;
 //! * [`recorder`] — the session CSV (flushed per sample) and the metrics file (atomic);
-//! * [`realtime`] — the 20 ms loop thread with its jitter statistics;
+//! * [`realtime`] — the 20 ms loop thread; [`timing`] — its jitter statistics and catch-up;
 //! * [`protocol`] — the WebSocket messages; [`server`] — axum, the page, the session limit.
 
 pub mod metrics;
@@ -21,6 +22,8 @@ pub mod recorder;
 pub mod redesign;
 pub mod server;
 pub mod session;
+pub mod supervisor;
+pub mod timing;
 
 pub use redesign::{bootstrap_force_controller, ControllerInfo, RedesignConfig};
 pub use server::{router, ConsoleConfig};

@@ -11,7 +11,8 @@
 //! `notice`, `stats`, `metrics`, `rejected`, `refused`.
 
 use crate::redesign::ControllerInfo;
-use crate::session::{ActuatorKind, Driver};
+use crate::session::{ActuatorKind, Driver, Session};
+use crate::timing::LoopStats;
 use serde::Deserialize;
 use serde_json::{json, Value};
 
@@ -100,6 +101,67 @@ pub fn controller_json(c: Option<&ControllerInfo>) -> Value {
             "notes": c.notes,
         }),
     }
+}
+
+/// The `state` message.
+pub fn state_json(s: &Session) -> Value {
+    json!({
+        "type": "state",
+        "t": s.time(),
+        "trial": s.trial(),
+        "driver": s.driver(),
+        "actuator": s.actuator(),
+        "support": s.support_requested(),
+        "recording": s.recording(),
+        "recorded_s": s.recorded_s(),
+        "min_record_s": s.config().redesign.min_record_s,
+        "redesign_running": s.redesign_running(),
+        "fallen": s.fallen(),
+        "waiting": s.waiting(),
+        "alpha": s.alpha(),
+        "alpha_hidden": s.alpha_hidden(),
+        "controller": s.controller().map(|c| c.id).unwrap_or(0),
+    })
+}
+
+/// The `metrics` message (also the metrics file, without `type`).
+pub fn metrics_json(s: &Session, id: &str, csv: &std::path::Path, rows: u64, stats: &LoopStats) -> Value {
+    let controllers: Vec<Value> = s
+        .controllers()
+        .iter()
+        .map(|c| {
+            let mut v = controller_json(Some(c));
+            v.as_object_mut().map(|o| o.remove("type"));
+            v
+        })
+        .collect();
+    json!({
+        "type": "metrics",
+        "session": id,
+        "csv": csv.display().to_string(),
+        "duration_s": s.time(),
+        "rows": rows,
+        "conditions": s.metrics().summary(),
+        "segments": s.metrics().segment_summaries(),
+        "controllers": controllers,
+        "loop": stats.to_json(),
+        "units": {
+            "v": if s.actuator() == ActuatorKind::Servo { "m" } else { "N" },
+            "theta": "rad"
+        },
+    })
+}
+
+/// A `notice` message.
+pub fn notice_json(level: &str, text: &str) -> Value {
+    json!({"type": "notice", "level": level, "text": text})
+}
+
+/// A message as a file: pretty JSON without its `type`.
+pub fn pretty(v: &Value) -> String {
+    let mut v = v.clone();
+    v.as_object_mut().map(|o| o.remove("type"));
+    serde_json::to_string_pretty(&v).unwrap_or_default() + "\n"
 }
 
 #[cfg(test)]

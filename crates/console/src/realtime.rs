@@ -9,175 +9,17 @@
 //! (`late_ms`): the loop degrades visibly, never silently. Identification runs on a separate
 //! thread and never blocks a tick.
 
-use crate::protocol::{controller_json, ClientMsg};
+use crate::protocol::{controller_json, metrics_json, notice_json, pretty, state_json, ClientMsg};
 use crate::recorder::Recorder;
 use crate::redesign::RedesignOutcome;
 use crate::session::{ActuatorKind, Driver, Notice, Session};
+use crate::timing::{plan, round3, LoopStats, DEGRADED_LATE_MS, MAX_CATCH_UP};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc::{Sender, UnboundedSender};
-
-/// Missed samples stepped back to back before the loop gives up and drops them.
-pub const MAX_CATCH_UP: usize = 5;
-
-/// Bins of the lateness histogram (0.05 ms each, up to 50 ms; later ticks fall in the last).
-const BINS: usize = 1000;
-const BIN_MS: f64 = 0.05;
-
-/// Timing statistics of a loop.
-#[derive(Debug, Clone)]
-pub struct LoopStats {
-    /// Ticks measured.
-    pub ticks: u64,
-    /// Samples stepped.
-    pub samples: u64,
-    hist: Vec<u64>,
-    pub max_late_ms: f64,
-    sum_late_ms: f64,
-    /// Ticks more than 2 ms late.
-    pub late_2ms: u64,
-    /// Samples stepped late, back to back, to catch up.
-    pub caught_up: u64,
-    /// Samples dropped because the loop was more than [`MAX_CATCH_UP`] periods behind.
-    pub lost: u64,
-    /// Longest compute time of a tick (µs).
-    pub max_work_us: f64,
-    sum_work_us: f64,
-    /// Display messages dropped because the page did not keep up (the CSV has every sample).
-    pub dropped_frames: u64,
-}
-
-impl Default for LoopStats {
-    fn default() -> Self {
-        LoopStats {
-            ticks: 0,
-            samples: 0,
-            hist: vec![0; BINS],
-            max_late_ms: 0.0,
-            sum_late_ms: 0.0,
-            late_2ms: 0,
-            caught_up: 0,
-            lost: 0,
-            max_work_us: 0.0,
-            sum_work_us: 0.0,
-            dropped_frames: 0,
-        }
-    }
-}
-
-impl LoopStats {
-    /// Records a tick that woke `late_ms` after its deadline.
-    pub fn record(&mut self, late_ms: f64) {
-        self.ticks += 1;
-        let late_ms = late_ms.max(0.0);
-        self.hist[((late_ms / BIN_MS) as usize).min(BINS - 1)] += 1;
-        self.max_late_ms = self.max_late_ms.max(late_ms);
-        self.sum_late_ms += late_ms;
-        if late_ms > 2.0 {
-            self.late_2ms += 1;
-        }
-    }
-
-    fn work(&mut self, us: f64) {
-        self.max_work_us = self.max_work_us.max(us);
-        self.sum_work_us += us;
-    }
-
-    /// Lateness quantile (ms), to the histogram's resolution (upper bin edge).
-    pub fn quantile_ms(&self, q: f64) -> f64 {
-        if self.ticks == 0 {
-            return 0.0;
-        }
-        let target = (q * self.ticks as f64).ceil().max(1.0) as u64;
-        let mut acc = 0;
-        for (i, &c) in self.hist.iter().enumerate() {
-            acc += c;
-            if acc >= target {
-                return ((i + 1) as f64 * BIN_MS).min(self.max_late_ms.max(BIN_MS));
-            }
-        }
-        self.max_late_ms
-    }
-
-    pub fn mean_late_ms(&self) -> f64 {
-        self.sum_late_ms / self.ticks.max(1) as f64
-    }
-
-    /// Adds another loop's statistics (for the server-wide figures).
-    pub fn merge(&mut self, o: &LoopStats) {
-        self.ticks += o.ticks;
-        self.samples += o.samples;
-        for (a, b) in self.hist.iter_mut().zip(&o.hist) {
-            *a += b;
-        }
-        self.max_late_ms = self.max_late_ms.max(o.max_late_ms);
-        self.sum_late_ms += o.sum_late_ms;
-        self.late_2ms += o.late_2ms;
-        self.caught_up += o.caught_up;
-        self.lost += o.lost;
-        self.max_work_us = self.max_work_us.max(o.max_work_us);
-        self.sum_work_us += o.sum_work_us;
-        self.dropped_frames += o.dropped_frames;
-    }
-
-    pub fn to_json(&self) -> Value {
-        json!({
-            "ticks": self.ticks,
-            "samples": self.samples,
-            "late_p50_ms": round3(self.quantile_ms(0.5)),
-            "late_p99_ms": round3(self.quantile_ms(0.99)),
-            "late_p999_ms": round3(self.quantile_ms(0.999)),
-            "late_mean_ms": round3(self.mean_late_ms()),
-            "late_max_ms": round3(self.max_late_ms),
-            "late_over_2ms": self.late_2ms,
-            "caught_up": self.caught_up,
-            "lost": self.lost,
-            "work_mean_us": round3(self.sum_work_us / self.ticks.max(1) as f64),
-            "work_max_us": round3(self.max_work_us),
-            "dropped_frames": self.dropped_frames,
-        })
-    }
-}
-
-fn round3(x: f64) -> f64 {
-    (x * 1e3).round() / 1e3
-}
-
-/// A tick later than this (ms), or any missed sample, marks the loop degraded on the page.
-pub const DEGRADED_LATE_MS: f64 = 5.0;
-
-/// What a tick does when it wakes `late` after its deadline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct TickPlan {
-    /// Samples to step now.
-    pub steps: usize,
-    /// Of those, the missed ones stepped back to back.
-    pub caught_up: usize,
-    /// Missed samples dropped (the clock is rebased to now).
-    pub lost: usize,
-}
-
-/// The catch-up policy: up to [`MAX_CATCH_UP`] missed periods are stepped at once, keeping
-/// simulated time equal to wall-clock time; beyond that they are dropped and counted.
-pub fn plan(late: Duration, h: Duration) -> TickPlan {
-    let behind = (late.as_secs_f64() / h.as_secs_f64()) as usize;
-    if behind > MAX_CATCH_UP {
-        TickPlan {
-            steps: 1,
-            caught_up: 0,
-            lost: behind,
-        }
-    } else {
-        TickPlan {
-            steps: 1 + behind,
-            caught_up: behind,
-            lost: 0,
-        }
-    }
-}
 
 /// What the server's connection task passes to the loop.
 #[derive(Debug)]
@@ -199,57 +41,6 @@ pub struct LoopIo {
     pub stats: Arc<Mutex<LoopStats>>,
     /// Session id and CSV URL, for the metrics file.
     pub id: String,
-}
-
-fn state_json(s: &Session) -> Value {
-    json!({
-        "type": "state",
-        "t": s.time(),
-        "trial": s.trial(),
-        "driver": s.driver(),
-        "actuator": s.actuator(),
-        "support": s.support_requested(),
-        "recording": s.recording(),
-        "recorded_s": s.recorded_s(),
-        "min_record_s": s.config().redesign.min_record_s,
-        "redesign_running": s.redesign_running(),
-        "fallen": s.fallen(),
-        "waiting": s.waiting(),
-        "alpha": s.alpha(),
-        "alpha_hidden": s.alpha_hidden(),
-        "controller": s.controller().map(|c| c.id).unwrap_or(0),
-    })
-}
-
-fn metrics_json(s: &Session, io: &LoopIo, stats: &LoopStats) -> Value {
-    let controllers: Vec<Value> = s
-        .controllers()
-        .iter()
-        .map(|c| {
-            let mut v = controller_json(Some(c));
-            v.as_object_mut().map(|o| o.remove("type"));
-            v
-        })
-        .collect();
-    json!({
-        "type": "metrics",
-        "session": io.id,
-        "csv": io.recorder.path().display().to_string(),
-        "duration_s": s.time(),
-        "rows": io.recorder.rows(),
-        "conditions": s.metrics().summary(),
-        "segments": s.metrics().segment_summaries(),
-        "controllers": controllers,
-        "loop": stats.to_json(),
-        "units": {
-            "v": if s.actuator() == ActuatorKind::Servo { "m" } else { "N" },
-            "theta": "rad"
-        },
-    })
-}
-
-fn notice_json(level: &str, text: &str) -> Value {
-    json!({"type": "notice", "level": level, "text": text})
 }
 
 /// Runs the loop until [`Command::Close`] or until the command channel closes. Returns the
@@ -394,7 +185,7 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
             last_state = Instant::now();
         }
         if changed || last_metrics.elapsed() >= Duration::from_secs(2) {
-            let m = metrics_json(&session, &io, &st);
+            let m = metrics_json(&session, &io.id, io.recorder.path(), io.recorder.rows(), &st);
             drop(st);
             let path = io.metrics_path.clone();
             io.recorder.write_metrics(&path, pretty(&m));
@@ -403,16 +194,16 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
         }
     }
     let st = io.stats.lock().map(|s| s.clone()).unwrap_or_default();
-    let last = pretty(&metrics_json(&session, &io, &st));
+    let last = pretty(&metrics_json(
+        &session,
+        &io.id,
+        io.recorder.path(),
+        io.recorder.rows(),
+        &st,
+    ));
     let path = io.metrics_path.clone();
     let _ = io.recorder.finish(Some((&path, last)));
     session
-}
-
-fn pretty(v: &Value) -> String {
-    let mut v = v.clone();
-    v.as_object_mut().map(|o| o.remove("type"));
-    serde_json::to_string_pretty(&v).unwrap_or_default() + "\n"
 }
 
 /// Applies a page command; returns whether the state changed.
@@ -479,47 +270,4 @@ fn handle(
         },
     }
     true
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn late_ticks_catch_up_then_drop_and_the_histogram_quantiles_bound_the_data() {
-        let h = Duration::from_millis(20);
-        assert_eq!(
-            plan(Duration::from_micros(300), h),
-            TickPlan {
-                steps: 1,
-                caught_up: 0,
-                lost: 0
-            }
-        );
-        assert_eq!(
-            plan(Duration::from_millis(45), h),
-            TickPlan {
-                steps: 3,
-                caught_up: 2,
-                lost: 0
-            }
-        );
-        assert_eq!(plan(Duration::from_millis(20 * MAX_CATCH_UP as u64 + 5), h).lost, 0);
-        assert_eq!(
-            plan(Duration::from_millis(250), h),
-            TickPlan {
-                steps: 1,
-                caught_up: 0,
-                lost: 12
-            }
-        );
-        let mut st = LoopStats::default();
-        for k in 0..1000 {
-            st.record(if k % 100 == 0 { 7.3 } else { 0.12 });
-        }
-        assert!(st.quantile_ms(0.5) >= 0.12 && st.quantile_ms(0.5) <= 0.15 + 1e-9);
-        assert!(st.quantile_ms(0.999) >= 7.3 && st.quantile_ms(0.999) <= 7.35 + 1e-9);
-        assert_eq!(st.late_2ms, 10);
-        assert!((st.max_late_ms - 7.3).abs() < 1e-12);
-    }
 }

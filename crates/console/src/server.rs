@@ -4,10 +4,11 @@
 //! session files for download.
 
 use crate::protocol::{self, Rejection, MAX_MESSAGE_BYTES, SAMPLE_FIELDS};
-use crate::realtime::{self, Command, LoopIo, LoopStats};
+use crate::realtime::{self, Command, LoopIo};
 use crate::recorder::{self, Recorder};
 use crate::redesign::ControllerInfo;
 use crate::session::{Session, SessionConfig};
+use crate::timing::LoopStats;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path as UrlPath, State};
 use axum::http::{header, StatusCode};

@@ -10,6 +10,7 @@
 
 use crate::metrics::{Condition, SessionMetrics};
 use crate::redesign::{ControllerInfo, RedesignJob, RedesignOutcome};
+use crate::supervisor::{outside_envelope, PerformanceSupervisor, PERF_WINDOW_S};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -44,13 +45,6 @@ pub enum Driver {
 /// Position-servo bandwidth ω_s (rad/s) and damping ζ_s: the cart follows the mouse within
 /// about 0.1 s, fast against the pendulum's 0.24 s time constant.
 pub const SERVO: (f64, f64) = (20.0, 0.7);
-
-/// Window of the performance supervisor (s).
-pub const PERF_WINDOW_S: f64 = 10.0;
-/// Support is faded out when RMS(θ − α) over the window exceeds manual control's by this factor.
-pub const PERF_RATIO: f64 = 1.5;
-/// Manual control needed before the performance supervisor compares (s).
-pub const PERF_MIN_MANUAL_S: f64 = 10.0;
 
 /// How close (m, horizontally) the mouse must come to the cart to start a person's trial.
 pub const PICK_UP: f64 = 0.05;
@@ -178,8 +172,7 @@ pub struct Session {
     alpha_rng: ChaCha8Rng,
     metrics: SessionMetrics,
     notices: Vec<Notice>,
-    perf: std::collections::VecDeque<f64>,
-    perf_sum: f64,
+    perf: PerformanceSupervisor,
 }
 
 impl Session {
@@ -222,8 +215,7 @@ impl Session {
             alpha_rng: ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(31).wrapping_add(11)),
             metrics: SessionMetrics::new(2.0),
             notices: Vec::new(),
-            perf: std::collections::VecDeque::with_capacity(512),
-            perf_sum: 0.0,
+            perf: PerformanceSupervisor::new(cfg.h),
             cfg,
         };
         if s.driver == Driver::Simulated {
@@ -475,7 +467,7 @@ impl Session {
         let (mut u, mut gain, mut ctrl_id) = (0.0, 0.0, 0);
         if let Some(a) = self.active.as_mut() {
             let sup = &self.cfg.supervisor;
-            if a.rt.support() && (phi.abs() > sup.theta_limit || s[0].abs() > sup.x_limit) {
+            if a.rt.support() && outside_envelope(sup, phi, s[0]) {
                 a.rt.set_support(false);
                 self.support = false;
                 self.notices.push(Notice::Warn(format!(
@@ -553,36 +545,24 @@ impl Session {
         })
     }
 
-    /// The performance supervisor (DESIGN.md §6: checks on the identified model are not
-    /// enough): with full support, RMS(θ − α) over the last [`PERF_WINDOW_S`] is compared with
-    /// manual control's in this session; above [`PERF_RATIO`] times it the support is faded out
-    /// and the person told why. Needs [`PERF_MIN_MANUAL_S`] of manual control to compare with.
+    /// Feeds the performance supervisor; fades the support out when it trips.
     fn watch_performance(&mut self, cond: Option<Condition>, phi: f64, t: f64) {
         let Some(Condition::Supported(id)) = cond else {
             self.perf.clear();
-            self.perf_sum = 0.0;
             return;
         };
-        let n = (PERF_WINDOW_S / self.cfg.h).round() as usize;
-        self.perf.push_back(phi * phi);
-        self.perf_sum += phi * phi;
-        while self.perf.len() > n {
-            self.perf_sum -= self.perf.pop_front().unwrap_or(0.0);
-        }
-        if self.perf.len() < n || self.k % 25 != 0 {
+        let Some(rms) = self.perf.push(phi, self.k) else {
             return;
-        }
+        };
         let Some((manual, secs)) = self.metrics.manual_rms() else {
             return;
         };
-        let rms = (self.perf_sum.max(0.0) / n as f64).sqrt();
-        if secs >= PERF_MIN_MANUAL_S && rms > PERF_RATIO * manual {
+        if PerformanceSupervisor::trips(rms, manual, secs) {
             if let Some(a) = self.active.as_mut() {
                 a.rt.set_support(false);
             }
             self.support = false;
             self.perf.clear();
-            self.perf_sum = 0.0;
             self.notices.push(Notice::Warn(format!(
                 "performance supervisor: with controller #{id}, RMS(θ − α) over the last {PERF_WINDOW_S:.0} s \
                  is {rms:.4} rad, {:.1}× manual control's {manual:.4} rad: support faded out at t = {t:.1} s. \
