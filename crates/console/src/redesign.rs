@@ -1,17 +1,21 @@
 //! "Identify and redesign" (Section IV.B with the user as the operator): SSARX on the recorded
 //! closed-loop data (input u with its excitation, output θ), the modal LQG washout design of the
 //! experiment, and the checks of [`washout_sim::experiment::checked_design`] before anything is
-//! applied. Runs off the real-time thread; a refusal is explained in one sentence.
+//! applied, plus a cross-check: the closed loop must also be stable on the models identified
+//! from each half of the recording (DESIGN.md §6: checks on the identified model alone are not
+//! enough; a synthetic person for whom a design passed them and still doubled the vibration is
+//! in `tests/servo_operator.rs`). Runs off the real-time thread; a refusal says why.
 
 use crate::session::{actuator_name, ActuatorKind};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use washout_core::washout::diagnostics::diagnose;
 use washout_core::washout::{self, WashoutDesign};
 use washout_core::{StateSpace, C64};
 use washout_ident::subspace::{identify, Options};
 use washout_ident::IoData;
-use washout_sim::experiment::{checked_design_with, OBSERVER_R};
+use washout_sim::experiment::{checked_design_by, OBSERVER_R};
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::InclinedPendulum;
 use washout_sim::sampled::{run, RunConfig};
@@ -33,6 +37,10 @@ pub struct RedesignConfig {
     pub keep: f64,
     /// Samples dropped at the start of every recorded segment (s): the transient of a reset.
     pub skip_s: f64,
+    /// Also require a stable closed loop on the models identified from each half of the
+    /// recording (a design that leans on a detail one half of the data does not confirm is
+    /// rejected).
+    pub cross_check: bool,
 }
 
 impl Default for RedesignConfig {
@@ -44,6 +52,7 @@ impl Default for RedesignConfig {
             future: 20,
             keep: 0.03,
             skip_s: 1.0,
+            cross_check: true,
         }
     }
 }
@@ -218,6 +227,27 @@ impl RedesignJob {
         self.seconds
     }
 
+    /// Models identified from the first and from the second half of every segment.
+    fn half_models(&self, opts: &Options) -> Result<Vec<(&'static str, StateSpace)>, String> {
+        let mut out = Vec::new();
+        for (k, name) in ["first", "second"].into_iter().enumerate() {
+            let parts: Vec<IoData> = self
+                .data
+                .iter()
+                .filter_map(|d| {
+                    let n = d.len();
+                    let (a, b) = if k == 0 { (0, n / 2) } else { (n / 2, n) };
+                    d.slice(a, b).ok()
+                })
+                .collect();
+            let m = identify(&parts, opts).map_err(|e| {
+                format!("the {name} half of the recording identifies nothing for the cross-check ({e})")
+            })?;
+            out.push((name, m.model));
+        }
+        Ok(out)
+    }
+
     /// Variance of θ about each segment's mean, pooled over the segments.
     pub fn theta_var(&self) -> f64 {
         let (mut ss, mut n) = (0.0, 0usize);
@@ -251,11 +281,41 @@ impl RedesignJob {
         if !(r_obs.is_finite() && r_obs > 0.0) {
             return RedesignOutcome::Refused("the recorded θ does not vary: nothing to identify".into());
         }
-        let Some(d) = checked_design_with(&model, self.cfg.keep, r_obs, &mut notes, "redesign") else {
+        let halves = if self.cfg.cross_check {
+            match self.half_models(&opts) {
+                Ok(h) => h,
+                Err(why) => {
+                    return RedesignOutcome::Refused(format!("not applied: {why}; the current controller stays"))
+                }
+            }
+        } else {
+            Vec::new()
+        };
+        let cross = |d: &WashoutDesign| {
+            halves
+                .iter()
+                .find_map(|(name, m)| match diagnose(m, &d.controller, None) {
+                    Ok(g) if g.closed_loop_stable => None,
+                    Ok(_) => Some(format!(
+                        "the closed loop is unstable on the model identified from the {name} half of the recording"
+                    )),
+                    Err(e) => Some(format!("cannot evaluate it on the {name} half's model: {e}")),
+                })
+        };
+        let Some(d) = checked_design_by(&model, self.cfg.keep, r_obs, &cross, &mut notes, "redesign") else {
+            if let Some(n) = notes.iter().rev().find(|n| n.contains("half of the recording")) {
+                let half = if n.contains("first half") { "first" } else { "second" };
+                return RedesignOutcome::Refused(format!(
+                    "not applied: every design that passed the checks on the model (state weight 1 down to \
+                     1.5e-4) makes the closed loop unstable on the model identified from the {half} half of \
+                     the recording: the data do not determine the loop well enough to trust a design; the \
+                     current controller stays"
+                ));
+            }
             let why = notes
                 .iter()
                 .rev()
-                .find(|n| n.contains("refused"))
+                .find(|n| n.contains("refused") || n.contains("rejected"))
                 .cloned()
                 .unwrap_or_else(|| {
                     format!(

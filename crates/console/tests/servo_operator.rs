@@ -216,18 +216,15 @@ fn a_synthetic_person_on_the_servo_gets_a_washout_controller_that_reduces_vibrat
     println!("runtime {:.2} s", started.elapsed().as_secs_f64());
 }
 
-/// A noisier person (20 mm remnant, RMS(θ − α) ≈ 0.02 rad like the reference operator) for
-/// whom the design passes every check on the identified model and still makes the real loop
-/// worse (person seed 1002): the performance supervisor must catch it and fade the support out.
-#[test]
-fn a_design_that_hurts_the_real_loop_is_faded_out_by_the_performance_supervisor() {
-    let mut s = Session::new(
-        SessionConfig {
-            seed: 2,
-            ..Default::default()
-        },
-        Vec::new(),
-    );
+/// A noisier person (20 mm remnant, RMS(θ − α) ≈ 0.02 rad like the reference operator), person
+/// seed 1002: after 30 s of manual control and 40 s recorded, the session and the person.
+fn noisy_person_recorded(cross_check: bool) -> (Session, SyntheticPerson) {
+    let mut cfg = SessionConfig {
+        seed: 2,
+        ..Default::default()
+    };
+    cfg.redesign.cross_check = cross_check;
+    let mut s = Session::new(cfg, Vec::new());
     let mut person = SyntheticPerson::new(
         Person {
             remnant: 0.02,
@@ -240,25 +237,68 @@ fn a_design_that_hurts_the_real_loop_is_faded_out_by_the_performance_supervisor(
     s.set_recording(true);
     balance(&mut s, &mut person, 40.0, "recording");
     s.set_recording(false);
-    let job = s.redesign_job().expect("40 s recorded");
-    let info = s.apply_redesign(job.run()).expect("the checks on the model pass");
-    assert!(info.modulus_margin.unwrap() >= 0.3);
-    s.take_notices();
+    (s, person)
+}
+
+/// Runs up to `seconds` with support on; returns when the support was faded out (s), if it was.
+fn supported_until_faded(s: &mut Session, person: &mut SyntheticPerson, seconds: f64) -> Option<f64> {
     s.set_support(true).unwrap();
     let h = s.config().h;
-    let mut faded_at = None;
-    for k in 0..(60.0 / h) as usize {
-        let Some(x) = s.step() else { break };
+    for k in 0..(seconds / h) as usize {
+        let x = s.step()?;
         let m = person.look(&x, h);
         s.set_mouse(m);
-        if faded_at.is_none() && !s.support_requested() {
-            faded_at = Some(k as f64 * h);
+        if !s.support_requested() {
+            return Some(k as f64 * h);
         }
     }
+    None
+}
+
+/// For this person the modal design passes every check on the model identified from the whole
+/// recording (modulus margin ≥ 0.3 and more) and still makes the real loop worse. Two defences:
+/// the cross-check on the models of each half of the recording rejects it before it is applied,
+/// and, were it applied anyway, the performance supervisor fades it out.
+#[test]
+fn a_design_that_would_hurt_the_real_loop_is_rejected_by_the_cross_check_or_faded_out() {
+    // Without the cross-check: applied, then caught by the performance supervisor.
+    let (mut s, mut person) = noisy_person_recorded(false);
+    let job = s.redesign_job().expect("40 s recorded");
+    let info = s
+        .apply_redesign(job.run())
+        .expect("the checks on the whole-data model pass");
+    assert!(info.modulus_margin.unwrap() >= 0.3);
+    s.take_notices();
+    let t = supported_until_faded(&mut s, &mut person, 60.0);
     let notices = format!("{:?}", s.take_notices());
-    let t = faded_at.unwrap_or_else(|| panic!("support stayed on: {notices}"));
+    let t = t.unwrap_or_else(|| panic!("support stayed on: {notices}"));
     assert!(notices.contains("performance supervisor"), "{notices}");
-    // Faded within the window after the support reached full gain (1 s fade + 10 s window).
+    // Within the window after the support reached full gain (1 s fade + 10 s window).
     assert!(t < 25.0, "faded out after {t} s");
-    println!("faded out {t:.1} s after support on: {notices}");
+    println!("without the cross-check: faded out {t:.1} s after support on: {notices}");
+
+    // With it (the default): the same data give no harmful controller.
+    let (mut s, mut person) = noisy_person_recorded(true);
+    let job = s.redesign_job().expect("40 s recorded");
+    match s.apply_redesign(job.run()) {
+        Err(why) => {
+            println!("with the cross-check: refused: {why}");
+            assert!(why.contains("half of the recording"), "{why}");
+            assert!(s.controller().is_none());
+        }
+        Ok(info) => {
+            println!("with the cross-check: applied {} ({:?})", info.label, info.notes);
+            assert!(
+                info.notes.iter().any(|n| n.contains("half of the recording")),
+                "{:?}",
+                info.notes
+            );
+            let t = supported_until_faded(&mut s, &mut person, 60.0);
+            assert!(
+                t.is_none(),
+                "the weaker design was faded out too: {:?}",
+                s.take_notices()
+            );
+        }
+    }
 }

@@ -147,6 +147,19 @@ pub fn checked_design_with(
     notes: &mut Vec<String>,
     phase: &str,
 ) -> Option<WashoutDesign> {
+    checked_design_by(model, keep, r_obs, &|_| None, notes, phase)
+}
+
+/// [`checked_design_with`] with a further check: `extra` returns why a design that passed the
+/// others is rejected (then the next, weaker weight is tried), or `None` to accept it.
+pub fn checked_design_by(
+    model: &StateSpace,
+    keep: f64,
+    r_obs: f64,
+    extra: &dyn Fn(&WashoutDesign) -> Option<String>,
+    notes: &mut Vec<String>,
+    phase: &str,
+) -> Option<WashoutDesign> {
     let mut q = 1.0;
     for _ in 0..9 {
         match modal_design(model, q, keep, r_obs) {
@@ -156,10 +169,15 @@ pub fn checked_design_with(
                     && d.diagnostics.controller_poles.iter().all(|z| z.norm() < 0.995)
                     && d.diagnostics.margins.modulus_margin >= MIN_MODULUS_MARGIN =>
             {
-                if q < 1.0 {
-                    notes.push(format!("{phase}: state weight cut to {q:.3} to pass the checks"));
+                match extra(&d) {
+                    None => {
+                        if q < 1.0 {
+                            notes.push(format!("{phase}: state weight cut to {q:.3} to pass the checks"));
+                        }
+                        return Some(d);
+                    }
+                    Some(why) => notes.push(format!("{phase}: design with q = {q:.2e} rejected: {why}")),
                 }
-                return Some(d);
             }
             Ok(_) => {}
             Err(e) => notes.push(format!("{phase}: design with q = {q:.3} refused: {e}")),
