@@ -1,5 +1,5 @@
 //! `washout console` as a process: it prints the URL, serves the page, refuses bad options in
-//! one line, and on Ctrl-C (SIGINT) ends its sessions with complete files and exits 0.
+//! one line, and on Ctrl-C (SIGINT) or SIGTERM ends its sessions with complete files and exits 0.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
@@ -29,6 +29,17 @@ fn bad_options_are_one_line_errors() {
 #[cfg(unix)]
 #[test]
 fn serves_the_page_and_ctrl_c_leaves_complete_session_files() {
+    serve_then_stop_with(libc::SIGINT);
+}
+
+#[cfg(unix)]
+#[test]
+fn sigterm_stops_the_server_as_gracefully_as_ctrl_c() {
+    serve_then_stop_with(libc::SIGTERM);
+}
+
+#[cfg(unix)]
+fn serve_then_stop_with(sig: i32) {
     let dir = tempfile::tempdir().unwrap();
     let sessions = dir.path().join("sessions");
     let mut child = washout()
@@ -72,9 +83,9 @@ fn serves_the_page_and_ctrl_c_leaves_complete_session_files() {
     assert_eq!(&head, b"HTTP/1.1 101");
     std::thread::sleep(Duration::from_millis(1500));
 
-    // SAFETY: sending SIGINT to our own child process.
+    // SAFETY: sending a signal to our own child process.
     unsafe {
-        libc::kill(child.id() as i32, libc::SIGINT);
+        libc::kill(child.id() as i32, sig);
     }
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(0));

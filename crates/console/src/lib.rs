@@ -57,7 +57,24 @@ pub async fn serve(
     Ok(())
 }
 
-/// Binds `addr` and serves until Ctrl-C, calling `ready` with the bound address first.
+/// Completes on Ctrl-C (SIGINT) or, on Unix, SIGTERM.
+async fn stop_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            return;
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
+}
+
+/// Binds `addr` and serves until Ctrl-C or SIGTERM, calling `ready` with the bound address
+/// first; every session's files are complete when it returns.
 pub fn run_blocking(addr: SocketAddr, cfg: ConsoleConfig, ready: impl FnOnce(SocketAddr)) -> std::io::Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -66,9 +83,6 @@ pub fn run_blocking(addr: SocketAddr, cfg: ConsoleConfig, ready: impl FnOnce(Soc
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(addr).await?;
         ready(listener.local_addr()?);
-        serve(listener, cfg, async {
-            let _ = tokio::signal::ctrl_c().await;
-        })
-        .await
+        serve(listener, cfg, stop_signal()).await
     })
 }
