@@ -551,12 +551,11 @@ fn design_mimo_modal_keep_leaves_slow_modes() {
 fn design_uncontrollable_mode_left_in_place_is_fine() {
     // Mode 0.5 cannot be moved by B; asking for it where it is must work.
     let dir = TempDir::new().unwrap();
-    let plant = dir.path().join("p.json");
-    std::fs::write(
-        &plant,
+    let plant = write_plant(
+        &dir,
+        "p.json",
         r#"{"a": [[0.5, 0.0], [0.0, 0.9]], "b": [[0.0], [1.0]], "c": [[1.0, 1.0]], "d": [[0.0]], "dt": 0.02}"#,
-    )
-    .unwrap();
+    );
     let d = design_ok(&plant, &["--state-poles=0.5,0.85", "--observer-poles=0.8,0.75"]);
     assert_same_poles(&d.closed_loop, &real(&[0.5, 0.85, 0.8, 0.75]), 1e-8, "closed loop");
 }
@@ -688,18 +687,31 @@ fn inspect_bad_files() {
 const GOOD_POLES: [&str; 2] = ["--state-poles=0.9,0.85", "--observer-poles=0.8,0.75"];
 const PENDULUM_OK: &str = r#"{"a": [[1.003422866060608, 0.02002281390419343], [0.3424817393847223, 1.003422866060608]], "b": [[-0.0011796522886694828], [-0.11803247937225296]], "c": [[1.0, 0.0]], "d": [[0.0]], "dt": 0.02}"#;
 
-/// Writes `plant_text` to DIR/plant.json, runs design on it with `args` and `-o DIR/out.json`,
-/// and checks the error contract, that nothing was printed on stdout and that the folder
-/// holds only the plant (no output, no leftover temp file).
-fn design_fails(plant_text: &str, args: &[&str], code: i32, needles: &[&str]) -> Run {
+/// Writes `text` to DIR/`name` and returns its path.
+fn write_plant(dir: &TempDir, name: &str, text: &str) -> PathBuf {
+    let path = dir.path().join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Writes `plant_text` to a new DIR/plant.json and runs design on it with `args` and
+/// `-o DIR/out.json`.
+fn design_in_tempdir(plant_text: &str, args: &[&str]) -> (TempDir, PathBuf, Run) {
     let dir = TempDir::new().unwrap();
-    let plant = dir.path().join("plant.json");
-    std::fs::write(&plant, plant_text).unwrap();
+    let plant = write_plant(&dir, "plant.json", plant_text);
     let out = dir.path().join("out.json");
     let mut argv: Vec<&OsStr> = vec![OsStr::new("design"), plant.as_os_str()];
     argv.extend(args.iter().map(OsStr::new));
     argv.extend([OsStr::new("-o"), out.as_os_str()]);
     let r = run(&argv);
+    (dir, plant, r)
+}
+
+/// Writes `plant_text` to DIR/plant.json, runs design on it with `args` and `-o DIR/out.json`,
+/// and checks the error contract, that nothing was printed on stdout and that the folder
+/// holds only the plant (no output, no leftover temp file).
+fn design_fails(plant_text: &str, args: &[&str], code: i32, needles: &[&str]) -> Run {
+    let (dir, plant, r) = design_in_tempdir(plant_text, args);
     assert_error(&r, code, needles);
     assert!(r.stdout.is_empty(), "nothing on stdout on failure\n{r:?}");
     assert_entries(dir.path(), &["plant.json"], &r);
@@ -1142,14 +1154,7 @@ fn design_absurdly_fast_poles_fail_cleanly() {
 /// correct washout design) or fail as a numerical failure, with one line and exit 1 — never a
 /// panic.
 fn design_succeeds_or_fails_cleanly(plant_text: &str, args: &[&str]) {
-    let dir = TempDir::new().unwrap();
-    let plant = dir.path().join("plant.json");
-    std::fs::write(&plant, plant_text).unwrap();
-    let out = dir.path().join("out.json");
-    let mut argv: Vec<&OsStr> = vec![OsStr::new("design"), plant.as_os_str()];
-    argv.extend(args.iter().map(OsStr::new));
-    argv.extend([OsStr::new("-o"), out.as_os_str()]);
-    let r = run(&argv);
+    let (dir, plant, r) = design_in_tempdir(plant_text, args);
     if r.code == 0 {
         design_ok(&plant, args);
     } else {
@@ -1182,12 +1187,11 @@ fn design_accepts_badly_scaled_plant() {
     // and 0.5, det(I − A) = 0.05, cond(I − A) ≈ 2e9. Theorem 2 applies; the state scaling of a
     // model file must not turn it into "a pole at z = 1".
     let dir = TempDir::new().unwrap();
-    let plant = dir.path().join("scaled.json");
-    std::fs::write(
-        &plant,
+    let plant = write_plant(
+        &dir,
+        "scaled.json",
         r#"{"a": [[0.9, 1e4], [0.0, 0.5]], "b": [[0.0], [1.0]], "c": [[1.0, 0.0]], "d": [[0.0]], "dt": 0.02}"#,
-    )
-    .unwrap();
+    );
     let d = design_ok(&plant, &["--state-poles=0.8,0.7", "--observer-poles=0.6,0.4"]);
     assert_same_poles(&d.closed_loop, &real(&[0.8, 0.7, 0.6, 0.4]), 1e-6, "closed loop");
 }

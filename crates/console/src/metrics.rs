@@ -122,11 +122,11 @@ pub struct SessionMetrics {
 }
 
 impl SessionMetrics {
-    /// Leaves out the first `warmup_s` of each segment.
-    pub fn new(warmup_s: f64) -> Self {
+    /// Samples every `h` s; leaves out the first `warmup_s` of each segment.
+    pub fn new(warmup_s: f64, h: f64) -> Self {
         SessionMetrics {
             warmup_s,
-            h: 0.02,
+            h,
             segments: Vec::new(),
             open: false,
         }
@@ -279,7 +279,7 @@ mod tests {
 
     #[test]
     fn segments_split_on_condition_and_skip_the_warmup() {
-        let mut m = SessionMetrics::new(1.0);
+        let mut m = SessionMetrics::new(1.0, 0.02);
         for k in 0..200 {
             let t = k as f64 * 0.02;
             let cond = if k < 100 {

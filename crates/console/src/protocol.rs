@@ -80,12 +80,24 @@ fn poles_json(p: &[washout_core::C64]) -> Value {
     Value::Array(p.iter().map(|z| json!([z.re, z.im])).collect())
 }
 
+/// `body` with its message type added.
+pub fn tagged(kind: &str, mut body: Value) -> Value {
+    if let Some(o) = body.as_object_mut() {
+        o.insert("type".into(), kind.into());
+    }
+    body
+}
+
 /// The `controller` message: what the page shows of the active controller.
 pub fn controller_json(c: Option<&ControllerInfo>) -> Value {
+    tagged("controller", controller_body(c))
+}
+
+/// A controller's summary, as in the `controller` message and the metrics file.
+pub fn controller_body(c: Option<&ControllerInfo>) -> Value {
     match c {
-        None => json!({"type": "controller", "id": 0}),
+        None => json!({"id": 0}),
         Some(c) => json!({
-            "type": "controller",
             "id": c.id,
             "label": c.label,
             "actuator": c.actuator,
@@ -124,19 +136,10 @@ pub fn state_json(s: &Session) -> Value {
     })
 }
 
-/// The `metrics` message (also the metrics file, without `type`).
-pub fn metrics_json(s: &Session, id: &str, csv: &std::path::Path, rows: u64, stats: &LoopStats) -> Value {
-    let controllers: Vec<Value> = s
-        .controllers()
-        .iter()
-        .map(|c| {
-            let mut v = controller_json(Some(c));
-            v.as_object_mut().map(|o| o.remove("type"));
-            v
-        })
-        .collect();
+/// The metrics file; the `metrics` message is this, [`tagged`].
+pub fn metrics_body(s: &Session, id: &str, csv: &std::path::Path, rows: u64, stats: &LoopStats) -> Value {
+    let controllers: Vec<Value> = s.controllers().iter().map(|c| controller_body(Some(c))).collect();
     json!({
-        "type": "metrics",
         "session": id,
         "csv": csv.display().to_string(),
         "duration_s": s.time(),
@@ -157,11 +160,9 @@ pub fn notice_json(level: &str, text: &str) -> Value {
     json!({"type": "notice", "level": level, "text": text})
 }
 
-/// A message as a file: pretty JSON without its `type`.
-pub fn pretty(v: &Value) -> String {
-    let mut v = v.clone();
-    v.as_object_mut().map(|o| o.remove("type"));
-    serde_json::to_string_pretty(&v).unwrap_or_default() + "\n"
+/// A document as file text: pretty JSON and a final newline.
+pub fn file_text(v: &Value) -> String {
+    serde_json::to_string_pretty(v).unwrap_or_default() + "\n"
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@
 //! (`late_ms`): the loop degrades visibly, never silently. Identification runs on a separate
 //! thread and never blocks a tick.
 
-use crate::protocol::{controller_json, metrics_json, notice_json, pretty, state_json, ClientMsg};
+use crate::protocol::{controller_json, file_text, metrics_body, notice_json, state_json, tagged, ClientMsg};
 use crate::recorder::Recorder;
 use crate::redesign::RedesignOutcome;
 use crate::session::{ActuatorKind, Driver, Notice, Session};
@@ -100,7 +100,7 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
                 }
                 Err(TryRecvError::Disconnected) => {
                     pending = None;
-                    let _ = session.apply_redesign(RedesignOutcome::Refused("identification thread failed".into()));
+                    session.abandon_redesign();
                     send(notice_json(
                         "error",
                         "the identification thread failed; nothing applied",
@@ -185,16 +185,16 @@ pub fn run_loop(mut session: Session, mut io: LoopIo) -> Session {
             last_state = Instant::now();
         }
         if changed || last_metrics.elapsed() >= Duration::from_secs(2) {
-            let m = metrics_json(&session, &io.id, io.recorder.path(), io.recorder.rows(), &st);
+            let m = metrics_body(&session, &io.id, io.recorder.path(), io.recorder.rows(), &st);
             drop(st);
             let path = io.metrics_path.clone();
-            io.recorder.write_metrics(&path, pretty(&m));
-            send(m);
+            io.recorder.write_metrics(&path, file_text(&m));
+            send(tagged("metrics", m));
             last_metrics = Instant::now();
         }
     }
     let st = io.stats.lock().map(|s| s.clone()).unwrap_or_default();
-    let last = pretty(&metrics_json(
+    let last = file_text(&metrics_body(
         &session,
         &io.id,
         io.recorder.path(),
@@ -261,7 +261,7 @@ fn handle(
                         ));
                     }
                     Err(e) => {
-                        let _ = s.apply_redesign(RedesignOutcome::Refused(String::new()));
+                        s.abandon_redesign();
                         refuse(format!("cannot start the identification: {e}"));
                     }
                 }

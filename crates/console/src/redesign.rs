@@ -10,7 +10,6 @@ use crate::session::{actuator_name, ActuatorKind};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use washout_core::washout::diagnostics::diagnose;
 use washout_core::washout::{self, WashoutDesign};
 use washout_core::{StateSpace, C64};
 use washout_ident::subspace::{identify, Options};
@@ -291,16 +290,19 @@ impl RedesignJob {
         } else {
             Vec::new()
         };
+        // Only the closed-loop poles are needed here, not the full diagnostics.
         let cross = |d: &WashoutDesign| {
-            halves
-                .iter()
-                .find_map(|(name, m)| match diagnose(m, &d.controller, None) {
-                    Ok(g) if g.closed_loop_stable => None,
-                    Ok(_) => Some(format!(
-                        "the closed loop is unstable on the model identified from the {name} half of the recording"
-                    )),
-                    Err(e) => Some(format!("cannot evaluate it on the {name} half's model: {e}")),
-                })
+            let stable = |m: &StateSpace| -> washout_core::Result<bool> {
+                let poles = m.closed_loop_with(&d.controller)?.poles()?;
+                Ok(poles.iter().all(|&p| m.domain().is_stable_pole(p)))
+            };
+            halves.iter().find_map(|(name, m)| match stable(m) {
+                Ok(true) => None,
+                Ok(false) => Some(format!(
+                    "the closed loop is unstable on the model identified from the {name} half of the recording"
+                )),
+                Err(e) => Some(format!("cannot evaluate it on the {name} half's model: {e}")),
+            })
         };
         let Some(d) = checked_design_by(&model, self.cfg.keep, r_obs, &cross, &mut notes, "redesign") else {
             if let Some(n) = notes.iter().rev().find(|n| n.contains("half of the recording")) {

@@ -17,7 +17,6 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use washout_core::runtime::ControllerRuntime;
-use washout_core::StateSpace;
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::{Actuator, InclinedPendulum, State};
 use washout_sim::sampled::Supervisor;
@@ -213,7 +212,7 @@ impl Session {
             redesign_running: false,
             exc_rng: ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(31).wrapping_add(7)),
             alpha_rng: ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(31).wrapping_add(11)),
-            metrics: SessionMetrics::new(2.0),
+            metrics: SessionMetrics::new(2.0, cfg.h),
             notices: Vec::new(),
             perf: PerformanceSupervisor::new(cfg.h),
             cfg,
@@ -608,6 +607,11 @@ impl Session {
         Ok(job)
     }
 
+    /// Forgets a job that will not report (its thread could not start or died).
+    pub fn abandon_redesign(&mut self) {
+        self.redesign_running = false;
+    }
+
     /// Applies the outcome of a job: a passed design becomes the active controller, faded in
     /// while the old one fades out (when support is on); a refusal changes nothing.
     pub fn apply_redesign(&mut self, outcome: RedesignOutcome) -> Result<Arc<ControllerInfo>, String> {
@@ -646,14 +650,4 @@ pub fn actuator_name(a: ActuatorKind) -> &'static str {
         ActuatorKind::Servo => "servo",
         ActuatorKind::Force => "force",
     }
-}
-
-/// The controller a session starts with for `actuator`, from a file the user designed.
-pub fn controller_from_model(
-    controller: StateSpace,
-    actuator: ActuatorKind,
-    label: String,
-    h: f64,
-) -> Result<ControllerInfo, String> {
-    ControllerInfo::from_controller(controller, actuator, label, h)
 }

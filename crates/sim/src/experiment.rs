@@ -136,22 +136,11 @@ pub const MIN_MODULUS_MARGIN: f64 = 0.3;
 /// modulus margin ≥ [`MIN_MODULUS_MARGIN`], controller poles inside |z| < 0.995, peak
 /// controller gain < 50; the state weight is cut 3× until one does (at most 8 times).
 pub fn checked_design(model: &StateSpace, keep: f64, notes: &mut Vec<String>, phase: &str) -> Option<WashoutDesign> {
-    checked_design_with(model, keep, OBSERVER_R, notes, phase)
+    checked_design_by(model, keep, OBSERVER_R, &|_| None, notes, phase)
 }
 
-/// [`checked_design`] with the observer's measurement weight given.
-pub fn checked_design_with(
-    model: &StateSpace,
-    keep: f64,
-    r_obs: f64,
-    notes: &mut Vec<String>,
-    phase: &str,
-) -> Option<WashoutDesign> {
-    checked_design_by(model, keep, r_obs, &|_| None, notes, phase)
-}
-
-/// [`checked_design_with`] with a further check: `extra` returns why a design that passed the
-/// others is rejected (then the next, weaker weight is tried), or `None` to accept it.
+/// [`checked_design`] with the observer's measurement weight given and a further check: `extra`
+/// returns why a design that passed the others is rejected (then the next, weaker weight is tried), or `None` to accept it.
 pub fn checked_design_by(
     model: &StateSpace,
     keep: f64,
@@ -212,28 +201,69 @@ pub fn monte_carlo(cfg: &ExperimentConfig, runs: usize, progress: &(dyn Fn() + S
 
 /// Runs the whole procedure for run `index`.
 pub fn run_procedure(cfg: &ExperimentConfig, index: usize) -> RunOutcome {
+    let mut out = RunOutcome {
+        index,
+        phases: Vec::new(),
+        notes: Vec::new(),
+        models: Vec::new(),
+    };
+    if let Some(models) = procedure(cfg, index, &mut out.phases, &mut out.notes) {
+        out.models = models;
+    }
+    out
+}
+
+/// SSARX on the record of `r` from sample `from` on; a failure becomes a note.
+fn identified(
+    r: &RunResult,
+    from: usize,
+    h: f64,
+    opts: &Options,
+    what: &str,
+    notes: &mut Vec<String>,
+) -> Option<StateSpace> {
+    match identify(&[record(r, from, h)?], opts) {
+        Ok(id) => Some(id.model),
+        Err(e) => {
+            notes.push(format!("{what} identification failed: {e}"));
+            None
+        }
+    }
+}
+
+/// The procedure; stops early (returning `None`) when an identification or a design fails,
+/// with the phases run so far and a note saying why.
+fn procedure(
+    cfg: &ExperimentConfig,
+    index: usize,
+    phases: &mut Vec<Phase>,
+    notes: &mut Vec<String>,
+) -> Option<Vec<(String, Vec<washout_core::C64>)>> {
     let plant = InclinedPendulum::default();
     let h = 0.02;
     let alpha = plant.params.alpha;
     let base = cfg.seed.wrapping_mul(1_000_003).wrapping_add(index as u64 * 97);
     let mut scatter_rng = ChaCha8Rng::seed_from_u64(base);
     let params = cfg.operator.scattered(cfg.scatter, &mut scatter_rng);
-    let operator = |k: u64| {
-        Operator::new(
+    // Run k: its own operator stream and excitation stream, `ctrl` as the support (None:
+    // manual control), the rail angle given by `incline`.
+    let sim = |k: u64, ctrl: Option<&StateSpace>, dur: f64, exc: f64, incline: &dyn Fn(f64) -> f64| {
+        let mut op = Operator::new(
             params,
             h,
             plant.holding_force(),
             ChaCha8Rng::seed_from_u64(base + 1 + k),
-        )
+        );
+        let mut rt = ctrl.map(|c| ControllerRuntime::new(c, 1.0).expect("designs on sampled models are discrete"));
+        let rc = RunConfig {
+            duration: dur,
+            excitation_std: exc,
+            seed: base + 11 + k,
+            ..Default::default()
+        };
+        run(&plant, &mut op, rt.as_mut(), &rc, 0.01, incline)
     };
-    let rc = |k: u64, dur: f64, exc: f64| RunConfig {
-        duration: dur,
-        excitation_std: exc,
-        seed: base + 11 + k,
-        ..Default::default()
-    };
-    let mut notes = Vec::new();
-    let mut phases = Vec::new();
+    let fixed = |_: f64| alpha;
     let evaluate = |name: &'static str, r: RunResult, design: Option<&StateSpace>, manual_v: f64| {
         let m = metrics(&r, h, 10.0);
         let (k1, slow) = match design {
@@ -256,9 +286,7 @@ pub fn run_procedure(cfg: &ExperimentConfig, index: usize) -> RunOutcome {
             result: r,
         }
     };
-    let manual = run(&plant, &mut operator(0), None, &rc(0, cfg.duration, 0.0), 0.01, &|_| {
-        alpha
-    });
+    let manual = sim(0, None, cfg.duration, 0.0, &fixed);
     let manual_v = metrics(&manual, h, 10.0).mean_v;
     phases.push(evaluate("manual", manual, None, manual_v));
     let opts = Options {
@@ -267,79 +295,15 @@ pub fn run_procedure(cfg: &ExperimentConfig, index: usize) -> RunOutcome {
         future: Some(cfg.future),
         ..Default::default()
     };
-    let ident_run = run(
-        &plant,
-        &mut operator(1),
-        None,
-        &rc(1, cfg.ident_duration, cfg.excitation),
-        0.01,
-        &|_| alpha,
-    );
-    let model0 = record(&ident_run, 0, h).and_then(|d| match identify(&[d], &opts) {
-        Ok(id) => Some(id.model),
-        Err(e) => {
-            notes.push(format!("initial identification failed: {e}"));
-            None
-        }
-    });
-    let Some(model0) = model0 else {
-        return RunOutcome {
-            index,
-            phases,
-            notes,
-            models: Vec::new(),
-        };
-    };
-    let Some(d0) = checked_design(&model0, cfg.keep, &mut notes, "initial") else {
-        return RunOutcome {
-            index,
-            phases,
-            notes,
-            models: Vec::new(),
-        };
-    };
-    let mut rt = ControllerRuntime::new(&d0.controller, 1.0).expect("discrete controller");
-    let initial = run(
-        &plant,
-        &mut operator(2),
-        Some(&mut rt),
-        &rc(2, cfg.duration, cfg.excitation),
-        0.01,
-        &|_| alpha,
-    );
-    let model1 = record(&initial, 100, h).and_then(|d| match identify(&[d], &opts) {
-        Ok(id) => Some(id.model),
-        Err(e) => {
-            notes.push(format!("closed-loop identification failed: {e}"));
-            None
-        }
-    });
+    let ident_run = sim(1, None, cfg.ident_duration, cfg.excitation, &fixed);
+    let model0 = identified(&ident_run, 0, h, &opts, "initial", notes)?;
+    let d0 = checked_design(&model0, cfg.keep, notes, "initial")?;
+    let initial = sim(2, Some(&d0.controller), cfg.duration, cfg.excitation, &fixed);
+    let model1 = identified(&initial, 100, h, &opts, "closed-loop", notes);
     phases.push(evaluate("initial", initial, Some(&d0.controller), manual_v));
-    let Some(model1) = model1 else {
-        return RunOutcome {
-            index,
-            phases,
-            notes,
-            models: Vec::new(),
-        };
-    };
-    let Some(d1) = checked_design(&model1, cfg.keep, &mut notes, "tuned") else {
-        return RunOutcome {
-            index,
-            phases,
-            notes,
-            models: Vec::new(),
-        };
-    };
-    let mut rt = ControllerRuntime::new(&d1.controller, 1.0).expect("discrete controller");
-    let tuned = run(
-        &plant,
-        &mut operator(3),
-        Some(&mut rt),
-        &rc(3, cfg.duration, 0.0),
-        0.01,
-        &|_| alpha,
-    );
+    let model1 = model1?;
+    let d1 = checked_design(&model1, cfg.keep, notes, "tuned")?;
+    let tuned = sim(3, Some(&d1.controller), cfg.duration, 0.0, &fixed);
     phases.push(evaluate("tuned", tuned, Some(&d1.controller), manual_v));
     let kc = conventional(&model1, &d1.f, &d1.l).ok();
     // Baselines from the related work, tuned on the same closed-loop model: the washout-filter
@@ -362,16 +326,7 @@ pub fn run_procedure(cfg: &ExperimentConfig, index: usize) -> RunOutcome {
     for (k, (name, ctrl)) in comparators.into_iter().enumerate() {
         match ctrl {
             Some(c) => {
-                let mut rt = ControllerRuntime::new(c, 1.0).expect("discrete controller");
-                let cfg_k = rc(4 + k as u64, cfg.duration, 0.0);
-                let r = run(
-                    &plant,
-                    &mut operator(4 + k as u64),
-                    Some(&mut rt),
-                    &cfg_k,
-                    0.01,
-                    &|_| alpha,
-                );
+                let r = sim(4 + k as u64, Some(c), cfg.duration, 0.0, &fixed);
                 phases.push(evaluate(name, r, Some(c), manual_v));
             }
             None => notes.push(format!("{name}: no stabilizing design on the closed-loop model")),
@@ -380,14 +335,7 @@ pub fn run_procedure(cfg: &ExperimentConfig, index: usize) -> RunOutcome {
     // The drifting incline: manual, tuned washout and conventional, with the same operator.
     let (amp, period) = cfg.drift;
     let drift = move |t: f64| alpha + amp * (2.0 * std::f64::consts::PI * t / period).sin();
-    let manual_d = run(
-        &plant,
-        &mut operator(10),
-        None,
-        &rc(10, cfg.duration, 0.0),
-        0.01,
-        &drift,
-    );
+    let manual_d = sim(10, None, cfg.duration, 0.0, &drift);
     let manual_dv = metrics(&manual_d, h, 10.0).mean_v;
     phases.push(evaluate("manual_drift", manual_d, None, manual_dv));
     let drifting = [
@@ -396,30 +344,15 @@ pub fn run_procedure(cfg: &ExperimentConfig, index: usize) -> RunOutcome {
     ];
     for (k, (name, ctrl)) in drifting.into_iter().enumerate() {
         if let Some(c) = ctrl {
-            let mut rt = ControllerRuntime::new(c, 1.0).expect("discrete controller");
-            let cfg_k = rc(11 + k as u64, cfg.duration, 0.0);
-            let r = run(
-                &plant,
-                &mut operator(11 + k as u64),
-                Some(&mut rt),
-                &cfg_k,
-                0.01,
-                &drift,
-            );
+            let r = sim(11 + k as u64, Some(c), cfg.duration, 0.0, &drift);
             phases.push(evaluate(name, r, Some(c), manual_dv));
         }
     }
     let poles = |s: &StateSpace| s.poles().unwrap_or_default();
-    let models = vec![
+    Some(vec![
         ("initial model".to_string(), poles(&model0)),
         ("closed-loop model".to_string(), poles(&model1)),
         ("initial controller".to_string(), poles(&d0.controller)),
         ("tuned controller".to_string(), poles(&d1.controller)),
-    ];
-    RunOutcome {
-        index,
-        phases,
-        notes,
-        models,
-    }
+    ])
 }
