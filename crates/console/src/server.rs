@@ -172,6 +172,13 @@ async fn upgrade(ws: WebSocketUpgrade, State(app): State<Arc<App>>) -> Response 
         .on_upgrade(move |socket| connection(socket, app))
 }
 
+/// Is this socket error the protocol's size limit (tungstenite's capacity error)?
+fn is_capacity_error(e: axum::Error) -> bool {
+    e.into_inner()
+        .downcast_ref::<tungstenite::Error>()
+        .is_some_and(|t| matches!(t, tungstenite::Error::Capacity(_)))
+}
+
 async fn send_json(tx: &mut futures_util::stream::SplitSink<WebSocket, Message>, v: &Value) -> bool {
     tx.send(Message::Text(v.to_string().into())).await.is_ok()
 }
@@ -279,12 +286,7 @@ async fn connection(socket: WebSocket, app: Arc<App>) {
                 Some(Ok(Message::Close(_))) | None => open = false,
                 Some(Err(e)) => {
                     // A frame over MAX_FRAME_BYTES (or a broken frame) ends the connection.
-                    let text = e.to_string();
-                    if text.contains("too long") || text.contains("Space limit") || text.contains("size") {
-                        app.reject(Rejection::Oversized);
-                    } else {
-                        app.reject(Rejection::Malformed);
-                    }
+                    app.reject(if is_capacity_error(e) { Rejection::Oversized } else { Rejection::Malformed });
                     open = false;
                 }
             },
