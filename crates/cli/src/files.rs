@@ -3,8 +3,7 @@
 //! `--force` was given.
 
 use crate::fail::{in_file, Failure};
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use washout_core::format::ModelFile;
 
 /// Reads and validates a model JSON file.
@@ -34,30 +33,20 @@ pub fn check_output(out: &Path, inputs: &[&Path], force: bool) -> Result<(), Fai
     Ok(())
 }
 
-/// Writes `contents` to `path` atomically: a temporary file beside it, synced, then renamed.
+/// Writes `contents` to `path` atomically (temp file beside it, synced, renamed), creating the
+/// folder first if needed.
 pub fn write_atomic(path: &Path, contents: &str) -> Result<(), Failure> {
+    if path.file_name().is_none() {
+        return Err(Failure::input(format!("{} is not a file name", path.display())));
+    }
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .ok_or_else(|| Failure::input(format!("{} is not a file name", path.display())))?;
-    let tmp: PathBuf = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-    let fail = |e: std::io::Error| Failure::input(format!("cannot write {}: {e}", path.display()));
     if !dir.exists() {
         std::fs::create_dir_all(dir)
             .map_err(|e| Failure::input(format!("cannot create the folder {}: {e}", dir.display())))?;
     }
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(contents.as_bytes())?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(fail(e));
-    }
-    Ok(())
+    washout_console::recorder::write_atomic(path, contents)
+        .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))
 }

@@ -157,19 +157,28 @@ impl Drop for Recorder {
     }
 }
 
-/// Writes `text` to `path` atomically: a temp file beside it, synced, then renamed over it.
+/// Writes `text` to `path` atomically: a temp file beside it, synced, then renamed over it; the
+/// temp file is removed when anything fails. (The `washout` CLI writes its outputs with this
+/// too.)
 pub fn write_atomic(path: &Path, text: &str) -> io::Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("metrics");
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, "not a file name"))?;
+    let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
+    let result = (|| {
         let mut f = File::create(&tmp)?;
         f.write_all(text.as_bytes())?;
         f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path).inspect_err(|_| {
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
-    })
+    }
+    result
 }
 
 /// A session id from the wall clock and a counter: `YYYYMMDD-HHMMSS-N` (UTC).
