@@ -273,7 +273,8 @@ mod tests {
         let var_v = xs.iter().map(|x| (3.0 * x + 1.0 - mean_v).powi(2)).sum::<f64>() / n;
         assert!((a.std_v() - var_v.sqrt()).abs() < 1e-12);
         assert!((all.std_v() - var_v.sqrt()).abs() < 1e-12);
-        assert!((a.rms_phi() - all.rms_phi()).abs() < 1e-15);
+        let rms = (xs.iter().map(|x| x * x).sum::<f64>() / n).sqrt();
+        assert!((a.rms_phi() - rms).abs() < 1e-15 && (all.rms_phi() - rms).abs() < 1e-15);
         assert!((a.mean_u() + xs.iter().sum::<f64>() / n).abs() < 1e-15);
     }
 

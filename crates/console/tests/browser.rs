@@ -4,7 +4,8 @@
 //! charts receive and draw data and that the session CSV grows, records, clicks "identify and
 //! redesign", checks that a new controller is applied, and saves a screenshot.
 //!
-//! Skips (with a message saying so) only when no Chromium/ChromeDriver is installed; the
+//! Skips (with a message saying so) only when no Chromium/ChromeDriver is installed, and fails
+//! instead when WASHOUT_REQUIRE_BROWSER is set (as `.ci/run` does after installing them); the
 //! paths can be given by WASHOUT_CHROMIUM and WASHOUT_CHROMEDRIVER.
 
 mod common;
@@ -75,6 +76,11 @@ async fn the_page_balances_records_and_redesigns_in_headless_chromium() {
         find("WASHOUT_CHROMIUM", &["/usr/bin/chromium", "/usr/bin/chromium-browser"]),
         find("WASHOUT_CHROMEDRIVER", &["/usr/bin/chromedriver"]),
     ) else {
+        // .ci/run sets this once it has installed the browser: then a missing one is a failure.
+        assert!(
+            std::env::var_os("WASHOUT_REQUIRE_BROWSER").is_none(),
+            "WASHOUT_REQUIRE_BROWSER is set but no Chromium/ChromeDriver was found"
+        );
         eprintln!(
             "SKIPPED: no Chromium/ChromeDriver found (install Debian's chromium and chromium-driver, \
              as .ci/run does, or set WASHOUT_CHROMIUM and WASHOUT_CHROMEDRIVER)"

@@ -648,8 +648,40 @@ mod tests {
         );
     }
 
-    fn check_solution(sol: &RiccatiSolution, a: &DMatrix<f64>, b: &DMatrix<f64>, discrete: bool, tol: f64) {
+    /// The solver's reported residual, the residual and gain recomputed here from X by the
+    /// textbook formulas (so a wrong residual routine cannot hide a wrong X), stability and
+    /// symmetry.
+    #[allow(clippy::too_many_arguments)]
+    fn check_solution(
+        sol: &RiccatiSolution,
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+        s: Option<&DMatrix<f64>>,
+        discrete: bool,
+        tol: f64,
+    ) {
         assert!(sol.residual_norm < tol, "relative residual {:e}", sol.residual_norm);
+        let x = &sol.x;
+        let s = s.cloned().unwrap_or_else(|| DMatrix::zeros(a.nrows(), b.ncols()));
+        let (res, scale, gain) = if discrete {
+            let g = (r + b.transpose() * x * b).try_inverse().unwrap() * (b.transpose() * x * a + s.transpose());
+            let cross = (a.transpose() * x * b + &s) * &g;
+            let res = a.transpose() * x * a - x - &cross + q;
+            let scale = (a.transpose() * x * a).norm() + x.norm() + cross.norm() + q.norm();
+            (res, scale, g)
+        } else {
+            let g = r.clone().try_inverse().unwrap() * (b.transpose() * x + s.transpose());
+            let cross = (x * b + &s) * &g;
+            let res = a.transpose() * x + x * a - &cross + q;
+            let scale = 2.0 * (x * a).norm() + cross.norm() + q.norm();
+            (res, scale, g)
+        };
+        let rel = res.norm() / scale;
+        assert!(rel < tol, "recomputed relative residual {rel:e}");
+        let gerr = (&gain - &sol.gain).norm() / gain.norm().max(1e-300);
+        assert!(gerr < 1e-9, "gain differs from its formula by {gerr:e}");
         assert!(sol.stabilizing);
         let cl = a - b * &sol.gain;
         if discrete {
@@ -671,7 +703,7 @@ mod tests {
                 let (q, r, s) = weights(&mut rng, n, m);
                 for s in [None, Some(&s)] {
                     let sol = care(&a, &b, &q, &r, s).unwrap();
-                    check_solution(&sol, &a, &b, false, 5e-12);
+                    check_solution(&sol, &a, &b, &q, &r, s, false, 5e-12);
                     worst = worst.max(sol.residual_norm);
                 }
             }
@@ -691,7 +723,7 @@ mod tests {
                 let (q, r, s) = weights(&mut rng, n, m);
                 for s in [None, Some(&s)] {
                     let sol = dare(&a, &b, &q, &r, s).unwrap();
-                    check_solution(&sol, &a, &b, true, 1e-12);
+                    check_solution(&sol, &a, &b, &q, &r, s, true, 1e-12);
                     worst = worst.max(sol.residual_norm);
                 }
             }
@@ -724,12 +756,12 @@ mod tests {
         let b = rand_mat(&mut rng, n, 2);
         let (q, r, _) = weights(&mut rng, n, 2);
         let sol = dare(&a, &b, &q, &r, None).unwrap();
-        check_solution(&sol, &a, &b, true, 1e-13);
+        check_solution(&sol, &a, &b, &q, &r, None, true, 1e-13);
         a.set_column(0, &DVector::zeros(n));
         a[(2, 3)] = 1.7;
         a[(4, 1)] = -0.9;
         let sol = dare(&a, &b, &q, &r, None).unwrap();
-        check_solution(&sol, &a, &b, true, 1e-13);
+        check_solution(&sol, &a, &b, &q, &r, None, true, 1e-13);
         // A = 0: X = Q exactly.
         let z = DMatrix::zeros(n, n);
         let sol = dare(&z, &b, &q, &r, None).unwrap();

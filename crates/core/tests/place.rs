@@ -416,6 +416,9 @@ fn at_least_as_accurate_as_scipy() {
             let k = matrix(&s["k_scipy"]);
             let rel = (&p.gain + &k).norm() / k.norm().max(1.0);
             assert!(rel < 1e-10, "{name}: |F + K_scipy|/|K| = {rel:.2e}");
+            // So are the (unit-column) eigenvectors: the reported conditioning must be scipy's.
+            let c = (p.eigvec_cond - scipy_cond).abs() / scipy_cond;
+            assert!(c < 1e-6, "{name}: cond {:.6e} vs scipy {scipy_cond:.6e}", p.eigvec_cond);
         }
         lines.push(format!(
             "{name:<22} err {:.1e} (scipy {scipy_err:.1e})  cond {:.3} (scipy {scipy_cond:.3})",

@@ -251,6 +251,19 @@ fn support_input_washes_out_in_simulation() {
     }
 }
 
+/// ‖K(1)‖ (discrete) or ‖K(0)‖ (continuous) of a controller relative to the two terms that
+/// cancel, D̂ and Ĉ(I − Â)⁻¹B̂ (or −Ĉ Â⁻¹ B̂), by plain LU solves (not the library's check).
+fn steady_state_gain_rel(k: &StateSpace) -> f64 {
+    let n = k.nstates();
+    let m = match k.domain() {
+        Domain::Discrete(_) => DMatrix::identity(n, n) - k.a(),
+        Domain::Continuous => -k.a().clone(),
+    };
+    let x = m.lu().solve(k.b()).expect("nonsingular");
+    let term = k.c() * x;
+    (k.d() + &term).norm() / (k.d().norm() + term.norm())
+}
+
 #[test]
 fn lqr_and_kalman_designs_are_washout_and_stable() {
     for (dom, seed) in [(Domain::Discrete(0.05), 11u64), (Domain::Continuous, 12)] {
@@ -270,6 +283,36 @@ fn lqr_and_kalman_designs_are_washout_and_stable() {
         let d = washout::design(&p, &spec).unwrap();
         assert!(d.diagnostics.closed_loop_stable);
         assert!(d.diagnostics.blocking_residual_rel < 1e-9);
+        // Independently of the diagnostics: both gains stabilize, K has its blocking zero, and F
+        // is the LQR gain (P from the closed-loop Lyapunov equation, then the optimality
+        // condition).
+        for m in [p.a() + p.b() * &d.f, p.a() + &d.l * p.c()] {
+            assert!(
+                eigvals(&m).unwrap().iter().all(|&z| dom.is_stable_pole(z)),
+                "{dom:?}: not stabilizing"
+            );
+        }
+        assert!(steady_state_gain_rel(&d.controller) < 1e-9, "{dom:?}: no blocking zero");
+        let (a, b) = (p.a(), p.b());
+        let ac = a + b * &d.f;
+        let qf = DMatrix::identity(6, 6) + d.f.transpose() * &d.f;
+        let optimal = match dom {
+            Domain::Discrete(_) => {
+                let pm = washout_core::mateqn::dlyap(&ac.transpose(), &qf).unwrap();
+                -(DMatrix::identity(2, 2) + b.transpose() * &pm * b)
+                    .try_inverse()
+                    .unwrap()
+                    * b.transpose()
+                    * &pm
+                    * a
+            }
+            Domain::Continuous => {
+                let pm = washout_core::mateqn::lyap(&ac.transpose(), &qf).unwrap();
+                -(b.transpose() * &pm)
+            }
+        };
+        let err = (&optimal - &d.f).norm() / d.f.norm();
+        assert!(err < 1e-7, "{dom:?}: F is not the LQR gain (relative error {err:.2e})");
         assert!(
             d.diagnostics.pole_mismatch.unwrap() < 1e-6,
             "{:?}",
@@ -333,8 +376,12 @@ fn modal_design_moves_only_selected_modes() {
                 }
             }
         }
-        // The controller's slowest pole is not brought next to z = 1 by the design.
-        assert!(d.diagnostics.blocking_residual_rel < 1e-9);
+        // The controller is a washout controller: K(1) = 0, evaluated directly.
+        assert!(
+            steady_state_gain_rel(&d.controller) < 1e-9,
+            "{target:?}: K(1) = {:.2e} relative",
+            steady_state_gain_rel(&d.controller)
+        );
     }
 }
 

@@ -365,6 +365,7 @@ mod tests {
         // Direct: center per experiment, scale by the pooled RMS, sum the windows.
         let mut sumsq = [0.0; 3];
         let mut centered = Vec::new();
+        let mut means = Vec::new();
         for e in &data {
             let w = DMatrix::from_fn(e.len(), d, |k, c| if c < 2 { e.y[(k, c)] } else { e.u[(k, 0)] });
             let mu: Vec<f64> = (0..d).map(|c| w.column(c).mean()).collect();
@@ -373,6 +374,7 @@ mod tests {
                 *s += wc.column(c).norm_squared();
             }
             centered.push(wc);
+            means.push(mu);
         }
         let n: usize = data.iter().map(|e| e.len()).sum();
         let sc: Vec<f64> = sumsq.iter().map(|s| (s / n as f64).sqrt()).collect();
@@ -386,7 +388,13 @@ mod tests {
         let err = (&phi - &cov.phi).norm() / phi.norm();
         assert!(err < 1e-12, "relative difference {err:.3e}");
         assert_eq!(cov.windows, 9000 - l + 1 + 11 - l + 1);
-        assert!((cov.means[1][0] - (-2.0)).abs() < 0.5);
+        // Each experiment's own means, channels [y; u].
+        for (got, want) in cov.means.iter().zip(&means) {
+            for (a, b) in got.iter().zip(want) {
+                assert!((a - b).abs() < 1e-12 * (1.0 + b.abs()), "mean {a} vs {b}");
+            }
+        }
+        assert_eq!(cov.means.len(), 2);
         for (a, b) in cov.scale.iter().zip(&sc) {
             assert!((a - b).abs() < 1e-12 * b);
         }
