@@ -7,7 +7,7 @@
 //! Looser ones are explained where they are used.
 
 mod common;
-use common::{json_matrix as mat, pole_set_distance};
+use common::{json_cvec as cvec, json_matrix as mat, pole_set_distance};
 
 use nalgebra::DMatrix;
 use serde_json::Value;
@@ -54,16 +54,6 @@ fn report(test: &str) {
 fn cmat(v: &Value) -> DMatrix<C64> {
     let (re, im) = (mat(&v["re"]), mat(&v["im"]));
     DMatrix::from_fn(re.nrows(), re.ncols(), |i, j| C64::new(re[(i, j)], im[(i, j)]))
-}
-
-/// A complex vector {"re": [..], "im": [..]}.
-fn cvec(v: &Value) -> Vec<C64> {
-    let re = v["re"].as_array().expect("re");
-    let im = v["im"].as_array().expect("im");
-    re.iter()
-        .zip(im)
-        .map(|(a, b)| C64::new(a.as_f64().unwrap(), b.as_f64().unwrap()))
-        .collect()
 }
 
 fn floats(v: &Value) -> Vec<f64> {

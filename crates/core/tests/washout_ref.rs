@@ -20,14 +20,14 @@
 //! of Im L at the last grid point (diagnostics.rs, `margins`). See the test's comment.
 
 mod common;
-use common::{json_matrix as mat, pole_set_distance, stacked};
+use common::{json_cvec as cvec, json_matrix as mat, pole_set_distance, stacked};
 
 use nalgebra::DMatrix;
 use serde_json::Value;
 use std::cell::RefCell;
 use std::collections::BTreeMap;
 use washout_core::washout::{self, design, from_gains, DesignSpec, ObserverChoice, StateFeedbackChoice};
-use washout_core::{Domain, StateSpace, C64};
+use washout_core::{Domain, StateSpace};
 
 const TOL: f64 = 1e-9;
 /// Margins: our 2000-point log grid with linear interpolation against exact crossings. The
@@ -68,15 +68,6 @@ fn report(test: &str) {
             eprintln!("[{test}] largest {k:<44} {v:.2e} ({c})");
         }
     });
-}
-
-fn cvec(v: &Value) -> Vec<C64> {
-    let re = v["re"].as_array().expect("re");
-    let im = v["im"].as_array().expect("im");
-    re.iter()
-        .zip(im)
-        .map(|(a, b)| C64::new(a.as_f64().unwrap(), b.as_f64().unwrap()))
-        .collect()
 }
 
 fn sys(v: &Value) -> StateSpace {

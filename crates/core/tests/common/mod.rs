@@ -117,3 +117,13 @@ pub fn pole_set_distance(ours: &[C64], theirs: &[C64]) -> f64 {
     }
     worst
 }
+
+/// A complex vector {"re": [..], "im": [..]} of a fixture.
+pub fn json_cvec(v: &serde_json::Value) -> Vec<C64> {
+    let re = v["re"].as_array().expect("re");
+    let im = v["im"].as_array().expect("im");
+    re.iter()
+        .zip(im)
+        .map(|(a, b)| C64::new(a.as_f64().unwrap(), b.as_f64().unwrap()))
+        .collect()
+}
