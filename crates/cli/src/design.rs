@@ -5,9 +5,9 @@ use crate::{files, poles, report};
 use clap::{Args, ValueEnum};
 use nalgebra::DMatrix;
 use std::path::PathBuf;
-use washout_core::format::ModelFile;
+use washout_core::format::{MarginRecord, ModelFile};
 use washout_core::washout::{
-    self, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
+    self, acceptance, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
 };
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -167,10 +167,29 @@ pub fn run(args: DesignArgs) -> Result<(), Failure> {
         f.message = format!("{part}: {}", f.message);
         f
     })?;
+    // The acceptance policy of the command: refuse what is numerically wrong, warn about what
+    // is fragile (a small modulus margin, a slow mode moved next to the blocking zero).
+    let policy = acceptance::Policy::numerical().with_keep(args.keep);
+    let mut verdict = acceptance::assess(&plant, &d.diagnostics, Some((&d.f, &d.l)), &policy);
+    verdict
+        .rejections
+        .extend(acceptance::requested_mismatch(&plant, &d, &spec, &policy));
+    if let Some(r) = verdict.rejections.into_iter().next() {
+        return Err(in_file(&args.plant, washout_core::Error::Rejected(r)));
+    }
+    let warnings: Vec<String> = verdict.warnings.iter().map(|w| w.to_string()).collect();
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
     let mut out = ModelFile::new(d.controller.clone());
     out.f = Some(d.f.clone());
     out.l = Some(d.l.clone());
     out.kind = Some("washout".into());
+    out.margins = Some(MarginRecord::new(
+        &d.diagnostics.margins,
+        d.diagnostics.peak_gain,
+        warnings,
+    ));
     files::write_atomic(&args.output, &out.to_json())?;
     print!("{}", report::design(&plant, &d));
     println!("wrote {}", args.output.display());

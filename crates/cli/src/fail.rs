@@ -38,6 +38,8 @@ impl From<Error> for Failure {
             | Error::NoWashout { .. }
             | Error::CannotMove { .. }
             | Error::IllPosed(_)
+            | Error::NearlySingular { .. }
+            | Error::Rejected(_)
             | Error::NoConvergence { .. }
             | Error::NotStabilizing(_) => 1,
             _ => 2,

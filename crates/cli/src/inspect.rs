@@ -4,7 +4,7 @@ use crate::fail::{in_file, Failure};
 use crate::{files, report};
 use clap::Args;
 use std::path::PathBuf;
-use washout_core::washout;
+use washout_core::washout::{self, acceptance};
 
 #[derive(Args)]
 pub struct InspectArgs {
@@ -31,6 +31,22 @@ pub fn run(args: InspectArgs) -> Result<(), Failure> {
         };
         let diag = washout::diagnostics::diagnose(&plant, &model.system, gains).map_err(|e| in_file(p, e))?;
         print!("{}", report::diagnostics(&diag, plant.domain()));
+        // The policy of `washout design` (and of applying a controller, stricter), as a verdict
+        // on this loop: inspect only reports, it refuses nothing.
+        let washout_kind = washout::check(&model.system).is_ok_and(|c| c.is_washout);
+        let keep = washout::gains::ModeSelection::default().keep_near_steady_state;
+        for (name, policy) in [
+            ("design policy", acceptance::Policy::numerical().with_keep(keep)),
+            ("apply policy", acceptance::Policy::apply().with_keep(keep)),
+        ] {
+            let policy = if washout_kind {
+                policy
+            } else {
+                policy.without_blocking_zero()
+            };
+            let verdict = acceptance::assess(&plant, &diag, gains, &policy);
+            print!("{}", report::verdict(name, &verdict));
+        }
     }
     Ok(())
 }

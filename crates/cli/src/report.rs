@@ -171,3 +171,22 @@ pub fn design(plant: &StateSpace, d: &WashoutDesign) -> String {
     o.push_str(&diagnostics(&d.diagnostics, plant.domain()));
     o
 }
+
+/// One line for an [`acceptance::Assessment`]: `NAME: accepted` (with its warnings) or
+/// `NAME: refused: reason; reason`.
+pub fn verdict(name: &str, v: &washout_core::washout::acceptance::Assessment) -> String {
+    let join = |items: Vec<String>| items.join("; ");
+    if v.accepted() {
+        let w: Vec<String> = v.warnings.iter().map(|w| w.to_string()).collect();
+        if w.is_empty() {
+            format!("{name}: accepted\n")
+        } else {
+            format!("{name}: accepted, with warnings: {}\n", join(w))
+        }
+    } else {
+        format!(
+            "{name}: refused: {}\n",
+            join(v.rejections.iter().map(|r| r.to_string()).collect())
+        )
+    }
+}

@@ -220,7 +220,10 @@ fn design_ok(plant_path: &Path, args: &[&str]) -> Designed {
     argv.extend([OsStr::new("-o"), out.as_os_str()]);
     let r = run(&argv);
     assert_eq!(r.code, 0, "design must succeed\n{r:?}");
-    assert!(r.stderr.is_empty(), "nothing on stderr on success\n{r:?}");
+    assert!(
+        r.stderr.lines().all(|l| l.starts_with("warning: ")),
+        "only warnings on stderr on success\n{r:?}"
+    );
     assert_entries(dir.path(), &["controller.json"], &r);
 
     let plant = read_model(plant_path).system;
@@ -277,6 +280,7 @@ fn design_ok(plant_path: &Path, args: &[&str]) -> Designed {
         "blocking-zero residual {residual} (relative {relative})\n{r:?}"
     );
     assert!(r.stdout.contains("closed loop stable: yes"), "report\n{r:?}");
+    check_recorded_margins(&plant, &ctrl, &r);
     Designed {
         dir,
         run: r,
@@ -284,6 +288,44 @@ fn design_ok(plant_path: &Path, args: &[&str]) -> Designed {
         ctrl,
         closed_loop,
     }
+}
+
+/// The margins recorded in the controller file against a modulus margin computed here on a
+/// grid of its own (uniform in frequency up to Nyquist, from the transfer matrices at
+/// e^{jωh}), and the warnings: printed on stderr and recorded in the file, one for a modulus
+/// margin below 0.2 and only then.
+fn check_recorded_margins(plant: &StateSpace, ctrl: &ModelFile, r: &Run) {
+    let rec = ctrl.margins.as_ref().expect("the controller file records the margins");
+    let warnings: Vec<&str> = r.stderr.lines().map(|l| l.trim_start_matches("warning: ")).collect();
+    assert_eq!(rec.warnings, warnings, "the file records the printed warnings\n{r:?}");
+    let mm = rec.modulus_margin.expect("modulus margin recorded");
+    if let Domain::Discrete(h) = plant.domain() {
+        let k = &ctrl.system;
+        let nyq = std::f64::consts::PI / h;
+        let mut low = f64::INFINITY;
+        for i in 1..=20000 {
+            let w = nyq * i as f64 / 20000.0;
+            let z = C64::from_polar(1.0, w * h);
+            let (Ok(pz), Ok(kz)) = (plant.eval(z), k.eval(z)) else {
+                continue;
+            };
+            let m = pz.nrows();
+            let rd = DMatrix::<C64>::identity(m, m) - &pz * &kz;
+            let s = rd.svd(false, false).singular_values.min();
+            low = low.min(s);
+        }
+        // Both are minima over finite grids: they agree where the minimum is not too sharp.
+        assert!(
+            (mm - low).abs() <= 0.05 * low.max(0.05),
+            "recorded modulus margin {mm} vs {low} on a uniform grid"
+        );
+    }
+    let warned = warnings.iter().any(|w| w.starts_with("modulus margin"));
+    assert_eq!(
+        warned,
+        mm < 0.2,
+        "modulus-margin warning iff the margin is below 0.2 ({mm})\n{r:?}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1347,4 +1389,148 @@ fn help_of_each_subcommand() {
 #[test]
 fn unknown_subcommand() {
     assert_error(&run(["frobnicate"]), 2, &["frobnicate"]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// design: the acceptance policy (refusals with exit 1, warnings recorded in the file)
+// ---------------------------------------------------------------------------------------------
+
+/// A first-order discrete plant x⁺ = a x + u, y = x + d u (dt = 0.02) as JSON.
+fn first_order(a: f64, d: f64) -> String {
+    format!(r#"{{"a": [[{a:e}]], "b": [[1.0]], "c": [[1.0]], "d": [[{d:e}]], "dt": 0.02}}"#)
+}
+
+#[test]
+fn design_refuses_nearly_singular_i_plus_qd() {
+    // With one state, placement gives F = 0.2 − a and L = 0.3 − a, so Q′ = F L / (1 − a);
+    // D = (−1 − 1e-11)/Q′ makes 1 + Q′D = −1e-11: a single-input plant, where a ratio of
+    // singular values could never tell.
+    let a = 0.5;
+    let q = (0.2 - a) * (0.3 - a) / (1.0 - a);
+    let r = design_fails(
+        &first_order(a, (-1.0 - 1e-11) / q),
+        &["--state-poles=0.2", "--observer-poles=0.3"],
+        1,
+        &["I + Q'D", "σ_min", "limit 1e-8"],
+    );
+    let sigma: f64 = printed_number(&r.stderr, "σ_min(I + Q'D) =");
+    assert!((sigma - 1e-11).abs() < 1e-13, "σ_min reported as {sigma}\n{r:?}");
+}
+
+#[test]
+fn design_refuses_loop_whose_poles_miss_near_z1_with_feedthrough() {
+    // A pole 1e-7 from z = 1 and D = 0.2: D̂D ≈ 1 − 2e-6, the realized loop's poles move by
+    // ~6e-3 from the 0.5 and 0.4 the gains place.
+    design_fails(
+        &first_order(1.0 - 1e-7, 0.2),
+        &["--state-poles=0.5", "--observer-poles=0.4"],
+        1,
+        &["design refused", "closed-loop poles miss", "limit 1e-6"],
+    );
+}
+
+#[test]
+fn design_accepts_equal_state_and_observer_poles() {
+    // A pole shared by A + BF and A + LC is a double eigenvalue of the loop that no routine
+    // resolves beyond √ε (the computed pairs split by ~3e-5 here); the design is fine and
+    // must not be refused for it. The mean of each computed pair is well conditioned.
+    let (dir, _, r) = design_in_tempdir(
+        &std::fs::read_to_string(example("pendulum.json")).unwrap(),
+        &["--state-poles=0.3,0.2", "--observer-poles=0.3,0.2"],
+    );
+    assert_eq!(r.code, 0, "{r:?}");
+    let plant = read_model(&example("pendulum.json")).system;
+    let k = read_model(&dir.path().join("out.json")).system;
+    assert!(washout::check(&k).unwrap().is_washout);
+    let mut cl = plant.closed_loop_with(&k).unwrap().poles().unwrap();
+    cl.sort_by(|a, b| a.re.total_cmp(&b.re));
+    for (pair, want) in cl.chunks(2).zip([0.2, 0.3]) {
+        let mean = (pair[0] + pair[1]) / 2.0;
+        assert!((mean - c(want, 0.0)).norm() < 1e-7, "pair {pair:?} around {want}");
+    }
+}
+
+#[test]
+fn design_warns_about_a_small_modulus_margin() {
+    // Fast state feedback on the pendulum leaves a thin margin: written, with a warning.
+    let d = design_ok(
+        &example("pendulum.json"),
+        &["--state-poles=0.5,0.4", "--observer-poles=0.3,0.2"],
+    );
+    let mm = d.ctrl.margins.as_ref().unwrap().modulus_margin.unwrap();
+    assert!(mm < 0.2, "this design has a small margin, got {mm}");
+    assert!(d.run.stderr.contains("warning: modulus margin"), "{:?}", d.run);
+}
+
+#[test]
+fn design_warns_when_a_slow_mode_is_moved() {
+    // A mode 0.01 from z = 1: LQR moves it (warning), the modal design keeps it (no warning).
+    let dir = TempDir::new().unwrap();
+    let plant = write_plant(
+        &dir,
+        "slow.json",
+        r#"{"a": [[0.99, 0.0], [0.0, 0.5]], "b": [[1.0], [1.0]], "c": [[1.0, 1.0]], "d": [[0.0]], "dt": 0.02}"#,
+    );
+    let d = design_ok(&plant, &["--method", "lqr"]);
+    let w: Vec<&str> = d
+        .run
+        .stderr
+        .lines()
+        .filter(|l| l.contains("moves the plant mode"))
+        .collect();
+    assert_eq!(w.len(), 1, "{:?}", d.run);
+    assert!(w[0].contains("0.990000") && w[0].contains("--keep 0.03"), "{}", w[0]);
+    let d = design_ok(&plant, &["--method", "modal"]);
+    assert!(!d.run.stderr.contains("moves the plant mode"), "{:?}", d.run);
+    assert!(
+        d.closed_loop
+            .iter()
+            .filter(|p| (*p - c(0.99, 0.0)).norm() < 1e-9)
+            .count()
+            == 2,
+        "the modal design keeps 0.99 in A + BF and A + LC: {:?}",
+        d.closed_loop
+    );
+}
+
+#[test]
+fn inspect_states_the_policies_verdict() {
+    // The thin-margin design of `design_warns_about_a_small_modulus_margin`: accepted with a
+    // warning by the design policy, refused by the stricter policy for applying it.
+    let d = design_ok(
+        &example("pendulum.json"),
+        &["--state-poles=0.5,0.4", "--observer-poles=0.3,0.2"],
+    );
+    let ctrl = d.dir.path().join("controller.json");
+    let r = run([
+        OsStr::new("inspect"),
+        ctrl.as_os_str(),
+        OsStr::new("--plant"),
+        example("pendulum.json").as_os_str(),
+    ]);
+    assert_eq!(r.code, 0, "{r:?}");
+    assert!(
+        r.stdout
+            .contains("design policy: accepted, with warnings: modulus margin"),
+        "{r:?}"
+    );
+    let apply = r
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("apply policy:"))
+        .expect("apply verdict");
+    assert!(apply.contains("refused") && apply.contains("below 0.3"), "{apply}");
+    // A good design passes both.
+    let d = design_ok(
+        &example("pendulum.json"),
+        &["--state-poles=0.95,0.94", "--observer-poles=0.95,0.9"],
+    );
+    let ctrl = d.dir.path().join("controller.json");
+    let r = run([
+        OsStr::new("inspect"),
+        ctrl.as_os_str(),
+        OsStr::new("--plant"),
+        example("pendulum.json").as_os_str(),
+    ]);
+    assert!(r.stdout.contains("design policy: accepted\n"), "{r:?}");
 }

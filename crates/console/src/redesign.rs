@@ -10,11 +10,12 @@ use crate::session::{actuator_name, ActuatorKind};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use washout_core::washout::acceptance::{Outcome, Rejection};
 use washout_core::washout::{self, WashoutDesign};
 use washout_core::{StateSpace, C64};
 use washout_ident::subspace::{identify, Options};
 use washout_ident::IoData;
-use washout_sim::experiment::{checked_design_by, OBSERVER_R};
+use washout_sim::experiment::{attempt_notes, checked_design_by, OBSERVER_R};
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::InclinedPendulum;
 use washout_sim::sampled::{run, RunConfig};
@@ -292,40 +293,37 @@ impl RedesignJob {
         };
         // Only the closed-loop poles are needed here, not the full diagnostics.
         let cross = |d: &WashoutDesign| {
-            let stable = |m: &StateSpace| -> washout_core::Result<bool> {
-                let poles = m.closed_loop_with(&d.controller)?.poles()?;
-                Ok(poles.iter().all(|&p| m.domain().is_stable_pole(p)))
-            };
-            halves.iter().find_map(|(name, m)| match stable(m) {
-                Ok(true) => None,
-                Ok(false) => Some(format!(
-                    "the closed loop is unstable on the model identified from the {name} half of the recording"
-                )),
-                Err(e) => Some(format!("cannot evaluate it on the {name} half's model: {e}")),
+            halves.iter().find_map(|(name, m)| {
+                let poles = m.closed_loop_with(&d.controller).and_then(|cl| cl.poles());
+                let unstable = match poles {
+                    Ok(p) => p.into_iter().find(|&p| !m.domain().is_stable_pole(p)),
+                    // A loop that cannot even be formed counts as unstable.
+                    Err(_) => Some(C64::new(f64::NAN, f64::NAN)),
+                };
+                unstable.map(|pole| Rejection::UnstableOnValidation {
+                    model: format!("{name} half of the recording"),
+                    pole,
+                })
             })
         };
-        let Some(d) = checked_design_by(&model, self.cfg.keep, r_obs, &cross, &mut notes, "redesign") else {
-            if let Some(n) = notes.iter().rev().find(|n| n.contains("half of the recording")) {
-                let half = if n.contains("first half") { "first" } else { "second" };
-                return RedesignOutcome::Refused(format!(
-                    "not applied: every design that passed the checks on the model (state weight 1 down to \
-                     1.5e-4) makes the closed loop unstable on the model identified from the {half} half of \
-                     the recording: the data do not determine the loop well enough to trust a design; the \
-                     current controller stays"
-                ));
-            }
-            let why = notes
-                .iter()
-                .rev()
-                .find(|n| n.contains("refused") || n.contains("rejected"))
-                .cloned()
-                .unwrap_or_else(|| {
-                    format!(
-                        "no design passed the checks (closed loop stable on the model, modulus margin ≥ {}, \
-                         controller poles inside |z| < 0.995, peak gain < 50), even with the state weight cut 3⁸×",
-                        washout_sim::experiment::MIN_MODULUS_MARGIN
-                    )
-                });
+        let tried = checked_design_by(&model, self.cfg.keep, r_obs, &cross);
+        notes.extend(attempt_notes(&tried, "redesign"));
+        let Some(d) = tried.design else {
+            let why = match tried.last_rejection() {
+                Some(Rejection::UnstableOnValidation { model, .. }) => format!(
+                    "every design that passed the checks on the model (state weight 1 down to 1.5e-4) makes \
+                     the closed loop unstable on the model identified from the {model}: the data do not \
+                     determine the loop well enough to trust a design"
+                ),
+                Some(r) => format!("no design passed the checks; the last one was refused because {r}"),
+                None => match tried.attempts.iter().rev().find_map(|a| match &a.outcome {
+                    Outcome::Failed(e) => Some(e),
+                    _ => None,
+                }) {
+                    Some(e) => format!("the design failed: {e}"),
+                    None => "no design was tried".to_string(),
+                },
+            };
             return RedesignOutcome::Refused(format!("not applied: {why}; the current controller stays"));
         };
         let source = match self.based_on {

@@ -50,6 +50,24 @@ pub enum Error {
     /// The feedback interconnection is not well posed (I − D₁D₂ singular), or I + Q′D is.
     #[error("ill-posed interconnection: {0}")]
     IllPosed(String),
+    /// A matrix the design must invert is singular in absolute terms: its smallest singular
+    /// value is below `tol` times the size of the terms it is made of (so rounding in those
+    /// terms could make it singular). Used for the well-posedness of Theorems 1/2: I + Q′D,
+    /// R = I − A + LDF (R₄ = A − LDF) and I − D̂D.
+    #[error(
+        "ill-posed: σ_min({what}) = {sigma_min:.3e} against {scale:.3e} for its terms \
+         (relative {:.1e}, limit {tol:.0e})",
+        sigma_min / scale
+    )]
+    NearlySingular {
+        what: &'static str,
+        sigma_min: f64,
+        scale: f64,
+        tol: f64,
+    },
+    /// A design that the acceptance policy refuses (see [`crate::washout::acceptance`]).
+    #[error("design refused: {0}")]
+    Rejected(crate::washout::acceptance::Rejection),
     /// An iteration that did not converge.
     #[error("{what} did not converge after {iterations} iterations")]
     NoConvergence { what: &'static str, iterations: usize },

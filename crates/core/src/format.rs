@@ -4,7 +4,8 @@
 //! Matrices are arrays of rows; `dt` absent or `null` means continuous time; an empty `a`
 //! means a static gain (then `b` and `c` may be empty, their other dimension taken from `d`).
 //! Identified models add `k` (n×m) and `noise_cov` (m×m); designed washout controllers add
-//! `f` (r×n), `l` (n×m) and `"kind": "washout"`. Unknown fields are ignored.
+//! `f` (r×n), `l` (n×m), `"kind": "washout"` and the design's `margins`. Unknown fields are
+//! ignored.
 
 use crate::error::{Error, Result};
 use crate::lti::{Domain, StateSpace};
@@ -25,6 +26,54 @@ pub struct ModelFile {
     pub l: Option<DMatrix<f64>>,
     /// `"washout"` for a designed washout controller.
     pub kind: Option<String>,
+    /// The margins of the design on its plant and the warnings it was written with
+    /// (informational: written by `washout design`, not needed to run the controller).
+    pub margins: Option<MarginRecord>,
+}
+
+/// Margins of a designed controller on the plant it was designed for, as stored in the
+/// controller file under `"margins"`. Margins that do not exist (e.g. the gain margins of a
+/// MIMO loop) are absent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct MarginRecord {
+    /// min_ω σ_min(I − P K): the distance of the loop from instability.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modulus_margin: Option<f64>,
+    /// Its frequency (rad/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modulus_margin_freq: Option<f64>,
+    /// Gain increase factor that destabilizes (SISO).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain_margin_upper: Option<f64>,
+    /// Gain decrease factor that destabilizes (SISO).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain_margin_lower: Option<f64>,
+    /// Phase margin in degrees (SISO).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase_margin_deg: Option<f64>,
+    /// max_ω σ_max(K).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub peak_gain: Option<f64>,
+    /// The warnings the design was written with, one line each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+}
+
+impl MarginRecord {
+    /// The record of a design's [`crate::washout::Margins`] and peak gain (non-finite values
+    /// left out).
+    pub fn new(m: &crate::washout::Margins, peak_gain: f64, warnings: Vec<String>) -> Self {
+        let fin = |v: f64| v.is_finite().then_some(v);
+        MarginRecord {
+            modulus_margin: fin(m.modulus_margin),
+            modulus_margin_freq: fin(m.modulus_margin_freq),
+            gain_margin_upper: m.gain_margin_upper.and_then(fin),
+            gain_margin_lower: m.gain_margin_lower.and_then(fin),
+            phase_margin_deg: m.phase_margin_deg.and_then(fin),
+            peak_gain: fin(peak_gain),
+            warnings,
+        }
+    }
 }
 
 type Rows = Vec<Vec<f64>>;
@@ -47,6 +96,8 @@ struct Raw {
     l: Option<Rows>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     kind: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    margins: Option<MarginRecord>,
 }
 
 impl ModelFile {
@@ -59,6 +110,7 @@ impl ModelFile {
             f: None,
             l: None,
             kind: None,
+            margins: None,
         }
     }
 
@@ -129,6 +181,7 @@ impl ModelFile {
             f,
             l,
             kind: raw.kind,
+            margins: raw.margins,
         })
     }
 
@@ -146,6 +199,7 @@ impl ModelFile {
             f: self.f.as_ref().map(rows),
             l: self.l.as_ref().map(rows),
             kind: self.kind.clone(),
+            margins: self.margins.clone(),
         };
         serde_json::to_string_pretty(&raw).expect("finite matrices always serialize")
     }

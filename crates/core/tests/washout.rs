@@ -7,7 +7,7 @@ use common::*;
 use nalgebra::{DMatrix, DVector};
 use washout_core::linalg::{eigvals, pole_distance};
 use washout_core::washout::{
-    self, baselines, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
+    self, acceptance, baselines, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
 };
 use washout_core::{Domain, Error, StateSpace, C64};
 
@@ -17,6 +17,7 @@ struct Worst {
     closed_loop: f64,
     lft: f64,
     kappa: f64,
+    policy_refused: usize,
 }
 
 /// Plant poles moved modestly into the stability region (mirrored if unstable, pulled in).
@@ -62,6 +63,7 @@ fn sweep(domain: Domain, seed0: u64, cases: usize) -> Worst {
         closed_loop: 0.0,
         lft: 0.0,
         kappa: 0.0,
+        policy_refused: 0,
     };
     // SISO up to n = 20 in discrete time; in continuous time a random SISO plant of order 20
     // needs gains whose controller Â has a condition number beyond 1e13 (refused with
@@ -106,7 +108,7 @@ fn sweep(domain: Domain, seed0: u64, cases: usize) -> Worst {
             Ok(d) => d,
             // I + Q'D singular can legitimately refuse a random D; the loop bound below
             // keeps such refusals rare.
-            Err(e @ (Error::IllPosed(_) | Error::Singular { .. })) => {
+            Err(e @ (Error::IllPosed(_) | Error::NearlySingular { .. } | Error::Singular { .. })) => {
                 if std::env::var("WASHOUT_TEST_VERBOSE").is_ok() {
                     eprintln!("seed {seed} n={n}: refused: {e}");
                 }
@@ -172,6 +174,41 @@ fn sweep(domain: Domain, seed0: u64, cases: usize) -> Worst {
             "seed {seed} n={n}: closed form vs LFT differ by {lft_err:.3e}"
         );
         w.k_ss = w.k_ss.max(kss.relative_residual);
+        // The acceptance policy against independent measures: it refuses a pole mismatch only
+        // where the plain forward distance of the pole sets (computed here) or of the placed
+        // poles exceeds its limit, and it always refuses placed poles that miss the request.
+        let policy = acceptance::Policy::numerical();
+        let mut verdict = acceptance::assess(&p, &d.diagnostics, Some((&d.f, &d.l)), &policy);
+        verdict
+            .rejections
+            .extend(acceptance::requested_mismatch(&p, &d, &spec, &policy));
+        let mismatch = verdict
+            .rejections
+            .iter()
+            .any(|r| matches!(r, acceptance::Rejection::PoleMismatch { .. }));
+        let mut union = sp.clone();
+        union.extend(&op);
+        let forward = pole_distance(&d.diagnostics.closed_loop_poles, &union) / scale;
+        if mismatch {
+            assert!(
+                forward > policy.max_pole_mismatch || placed > policy.max_pole_mismatch,
+                "seed {seed} n={n}: refused although the poles are off by only {forward:.3e}: {:?}",
+                verdict.rejections
+            );
+        }
+        if placed > 2.0 * policy.max_pole_mismatch {
+            assert!(
+                mismatch,
+                "seed {seed} n={n}: placed poles off by {placed:.3e} and not refused"
+            );
+        }
+        if mismatch && std::env::var("WASHOUT_TEST_VERBOSE").is_ok() {
+            eprintln!(
+                "seed {seed} n={n} r={ni}: policy: {:?} forward {forward:.2e} placed {placed:.2e} kappa {:.1e}",
+                verdict.rejections, w.kappa
+            );
+        }
+        w.policy_refused += usize::from(mismatch);
         w.placed = w.placed.max(placed);
         w.closed_loop = w.closed_loop.max(cl);
         w.lft = w.lft.max(lft_err);
@@ -182,7 +219,24 @@ fn sweep(domain: Domain, seed0: u64, cases: usize) -> Worst {
         refused * 20 <= cases,
         "{refused} of {cases} designs refused as ill-posed"
     );
-    eprintln!("{domain:?}: {done} designs, {refused} refused near the boundary of S");
+    eprintln!(
+        "{domain:?}: {done} designs, {refused} refused near the boundary of S, {} refused by the numerical acceptance policy",
+        w.policy_refused
+    );
+    // Random pole lists put poles of A + BF next to poles of A + LC, whose double eigenvalues
+    // in the loop are sensitive, and the continuous SISO n = 12 plants need eigenvector
+    // conditions near 1e8, where the computed loop poles are off by up to O(1): such designs
+    // are refused, but they must stay exceptions (seen: 1 of 90 discrete, 15 of 90 continuous).
+    let allowed = if domain == Domain::Continuous {
+        cases / 4
+    } else {
+        cases / 10
+    };
+    assert!(
+        w.policy_refused <= allowed,
+        "{} of {cases} designs refused by the acceptance policy",
+        w.policy_refused
+    );
     w
 }
 
@@ -477,7 +531,10 @@ fn rejections_of_design_md_section_1() {
     let q = washout::q_matrix(&p, &f, &l).unwrap()[(0, 0)];
     let (a, b, c, _, _) = p.clone().into_parts();
     let pd = StateSpace::discrete(a, b, c, DMatrix::from_element(1, 1, -1.0 / q), dt).unwrap();
-    assert!(matches!(washout::from_gains(&pd, &f, &l), Err(Error::IllPosed(_))));
+    assert!(matches!(
+        washout::from_gains(&pd, &f, &l),
+        Err(Error::NearlySingular { what: "I + Q'D", .. })
+    ));
 }
 
 /// The stand-alone pendulum of DESIGN.md §4: a stabilizing washout controller must itself be
@@ -541,4 +598,169 @@ fn baselines_are_washout_controllers_and_damp_a_resonance() {
         u.column(0).iter().copied().collect::<Vec<_>>(),
         vec![-2.0, 0.0, 0.0, 2.0, 0.0, 0.0]
     );
+}
+
+fn pendulum_design(state: [f64; 2], observer: [f64; 2]) -> (StateSpace, washout::WashoutDesign) {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/pendulum.json")).unwrap();
+    let p = washout_core::format::ModelFile::from_json(&text).unwrap().system;
+    let real = |v: [f64; 2]| v.iter().map(|&x| C64::new(x, 0.0)).collect();
+    let spec = DesignSpec {
+        state_feedback: StateFeedbackChoice::Poles(real(state)),
+        observer: ObserverChoice::Poles(real(observer)),
+    };
+    let d = washout::design(&p, &spec).unwrap();
+    (p, d)
+}
+
+/// Each limit of the acceptance policy fires on its own quantity, at its threshold, with the
+/// numbers in the typed reason.
+#[test]
+fn acceptance_policy_limits() {
+    use acceptance::{assess, Policy, Rejection, Warning};
+    let (p, d) = pendulum_design([0.95, 0.94], [0.95, 0.9]);
+    let numerical = Policy::numerical();
+    let base = assess(&p, &d.diagnostics, Some((&d.f, &d.l)), &numerical);
+    assert!(base.accepted() && base.warnings.is_empty(), "{base:?}");
+    let with = |edit: &dyn Fn(&mut washout::Diagnostics), policy: &Policy| {
+        let mut g = d.diagnostics.clone();
+        edit(&mut g);
+        assess(&p, &g, Some((&d.f, &d.l)), policy)
+    };
+    // Modulus margin: refused below the limit, accepted at it; warned below 0.2.
+    let mut strict = Policy::numerical();
+    strict.min_modulus_margin = 0.3;
+    let v = with(&|g| g.margins.modulus_margin = 0.299, &strict);
+    assert!(
+        matches!(v.rejections[..], [Rejection::ModulusMargin { margin, limit, .. }] if margin == 0.299 && limit == 0.3),
+        "{v:?}"
+    );
+    assert!(with(&|g| g.margins.modulus_margin = 0.3, &strict).accepted());
+    let v = with(&|g| g.margins.modulus_margin = 0.19, &numerical);
+    assert!(
+        v.accepted() && matches!(v.warnings[..], [Warning::LowModulusMargin { .. }]),
+        "{v:?}"
+    );
+    // Controller poles: 1 − |z| against the limit.
+    let mut strict = Policy::numerical();
+    strict.min_controller_stability_margin = Some(0.005);
+    let v = with(&|g| g.controller_poles = vec![C64::new(0.0, 0.996)], &strict);
+    assert!(
+        matches!(v.rejections[..], [Rejection::ControllerPole { margin, .. }] if (margin - 0.004).abs() < 1e-12),
+        "{v:?}"
+    );
+    assert!(with(&|g| g.controller_poles = vec![C64::new(0.0, 0.994)], &strict).accepted());
+    // Peak gain: strictly below the limit.
+    let mut strict = Policy::numerical();
+    strict.max_peak_gain = 50.0;
+    assert!(matches!(
+        with(&|g| g.peak_gain = 50.0, &strict).rejections[..],
+        [Rejection::PeakGain { .. }]
+    ));
+    assert!(with(&|g| g.peak_gain = 49.9, &strict).accepted());
+    // Blocking zero, unless the policy is for a controller without one.
+    let v = with(&|g| g.blocking_residual_rel = 2e-9, &numerical);
+    assert!(
+        matches!(v.rejections[..], [Rejection::BlockingResidual { .. }]),
+        "{v:?}"
+    );
+    assert!(with(
+        &|g| g.blocking_residual_rel = 2e-9,
+        &numerical.clone().without_blocking_zero()
+    )
+    .accepted());
+    // An unstable closed-loop pole, and the worst one is named.
+    let v = with(
+        &|g| g.closed_loop_poles = vec![C64::new(1.01, 0.0), C64::new(-1.2, 0.0), C64::new(0.5, 0.0)],
+        &numerical,
+    );
+    assert!(
+        matches!(v.rejections[0], Rejection::ClosedLoopUnstable { pole } if pole.re == -1.2),
+        "{v:?}"
+    );
+    // Pole mismatch, by cluster means and by the backward error of the loop's structure.
+    for edit in [
+        &(|g: &mut washout::Diagnostics| g.pole_cluster_mismatch = Some(2e-6)) as &dyn Fn(&mut washout::Diagnostics),
+        &|g: &mut washout::Diagnostics| g.structure_residual = Some(2e-6),
+    ] {
+        let v = with(edit, &numerical);
+        assert!(
+            matches!(v.rejections[..], [Rejection::PoleMismatch { mismatch, .. }] if mismatch == 2e-6),
+            "{v:?}"
+        );
+    }
+    // The real numbers of this design are far inside every limit.
+    assert!(d.diagnostics.structure_residual.unwrap() < 1e-12);
+    assert!(d.diagnostics.pole_cluster_mismatch.unwrap() < 1e-12);
+}
+
+/// The weight back-off: weights start/factorᵏ in order, stops at the first design that passes
+/// the policy and the extra check, and logs every attempt with its typed outcome.
+#[test]
+fn acceptance_back_off_log() {
+    use acceptance::{back_off, BackOff, Outcome, Policy, Rejection};
+    let (p, good) = pendulum_design([0.95, 0.94], [0.95, 0.9]);
+    let design = |w: f64| -> washout_core::Result<washout::WashoutDesign> {
+        if w > 0.2 {
+            Err(Error::Invalid(format!("weight {w} too large")))
+        } else {
+            Ok(good.clone())
+        }
+    };
+    let extra = |_: &washout::WashoutDesign| -> Option<Rejection> { None };
+    let r = back_off(&p, &design, &Policy::numerical(), &extra, BackOff::default());
+    let weights: Vec<f64> = r.attempts.iter().map(|a| a.weight).collect();
+    assert_eq!(weights, vec![1.0, 1.0 / 3.0, 1.0 / 9.0]);
+    assert!(matches!(r.attempts[0].outcome, Outcome::Failed(Error::Invalid(_))));
+    assert_eq!(r.attempts[2].outcome, Outcome::Accepted);
+    assert!(r.design.is_some());
+    // An extra check that refuses everything: all attempts logged, the reason kept.
+    let never = |_: &washout::WashoutDesign| {
+        Some(Rejection::UnstableOnValidation {
+            model: "half".into(),
+            pole: C64::new(1.1, 0.0),
+        })
+    };
+    let r = back_off(&p, &design, &Policy::numerical(), &never, BackOff::default());
+    assert!(r.design.is_none());
+    assert_eq!(r.attempts.len(), 9);
+    assert!(matches!(r.last_rejection(), Some(Rejection::UnstableOnValidation { model, .. }) if model == "half"));
+}
+
+/// The well-posedness decisions do not depend on how the plant's states are scaled: the same
+/// (F, L) in scaled coordinates give the same controller transfer function, and a loop that is
+/// ill-posed (1 + QD ≈ 0, continuous, one input) is refused in every scaling.
+#[test]
+fn well_posedness_is_scale_invariant_and_absolute() {
+    let (p, d) = pendulum_design([0.9, 0.85], [0.8, 0.75]);
+    let dt = p.dt().unwrap();
+    for k in [4.0f64, -4.0, 8.0] {
+        let t = DMatrix::from_diagonal(&DVector::from_vec(vec![10f64.powf(k), 10f64.powf(-k)]));
+        let ti = t.clone().try_inverse().unwrap();
+        let ps = StateSpace::discrete(&t * p.a() * &ti, &t * p.b(), p.c() * &ti, p.d().clone(), dt).unwrap();
+        let ks = washout::from_gains(&ps, &(&d.f * &ti), &(&t * &d.l)).unwrap();
+        let z = C64::new(0.3, 0.7);
+        let (g0, g1) = (d.controller.eval(z).unwrap(), ks.eval(z).unwrap());
+        assert!(
+            (g0[(0, 0)] - g1[(0, 0)]).norm() < 1e-8 * g0[(0, 0)].norm(),
+            "scale 1e{k}: {g0} vs {g1}"
+        );
+    }
+    // Continuous, one input: choose D so that 1 + QD = 1e-12 with Q = −F A⁻¹ L.
+    let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -2.0, -0.3]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
+    let c = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    let f = DMatrix::from_row_slice(1, 2, &[-1.0, -2.0]);
+    let l = DMatrix::from_row_slice(2, 1, &[-3.0, -1.0]);
+    let q = -(&f * a.clone().try_inverse().unwrap() * &l)[(0, 0)];
+    let dd = DMatrix::from_element(1, 1, (1e-12 - 1.0) / q);
+    for k in [0.0f64, 3.0, -3.0] {
+        let t = DMatrix::from_diagonal(&DVector::from_vec(vec![10f64.powf(k), 10f64.powf(-k)]));
+        let ti = t.clone().try_inverse().unwrap();
+        let pc = StateSpace::continuous(&t * &a * &ti, &t * &b, &c * &ti, dd.clone()).unwrap();
+        let e = washout::from_gains(&pc, &(&f * &ti), &(&t * &l));
+        assert!(
+            matches!(&e, Err(Error::NearlySingular { what: "I + QD", sigma_min, .. }) if *sigma_min < 1e-11),
+            "scale 1e{k}: {e:?}"
+        );
+    }
 }

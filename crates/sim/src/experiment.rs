@@ -23,7 +23,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use washout_core::runtime::ControllerRuntime;
 use washout_core::washout::{
-    self, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice, WashoutDesign,
+    self, acceptance, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
+    WashoutDesign,
 };
 use washout_core::StateSpace;
 use washout_ident::subspace::{identify, Options};
@@ -129,52 +130,71 @@ fn modal_design(model: &StateSpace, q: f64, keep: f64, r_obs: f64) -> washout_co
     )
 }
 
-/// Smallest accepted modulus margin min_ω σ_min(I − P K) of the loop on the identified model.
-pub const MIN_MODULUS_MARGIN: f64 = 0.3;
-
-/// A design that passes the checks before it is applied: closed loop stable on the model,
-/// modulus margin ≥ [`MIN_MODULUS_MARGIN`], controller poles inside |z| < 0.995, peak
-/// controller gain < 50; the state weight is cut 3× until one does (at most 8 times).
-pub fn checked_design(model: &StateSpace, keep: f64, notes: &mut Vec<String>, phase: &str) -> Option<WashoutDesign> {
-    checked_design_by(model, keep, OBSERVER_R, &|_| None, notes, phase)
+/// The acceptance policy of the experiment and the console ([`acceptance::Policy::apply`]):
+/// closed loop stable on the identified model with the poles the gains place, blocking zero
+/// met, modulus margin ≥ 0.3, controller poles inside |z| < 0.995, peak controller gain < 50.
+pub fn policy() -> acceptance::Policy {
+    acceptance::Policy::apply()
 }
 
-/// [`checked_design`] with the observer's measurement weight given and a further check: `extra`
-/// returns why a design that passed the others is rejected (then the next, weaker weight is tried), or `None` to accept it.
+/// A design that passes [`policy`] before it is applied; the state weight is cut 3× until one
+/// does (at most 8 times). Every refusal becomes a note for `phase`.
+pub fn checked_design(model: &StateSpace, keep: f64, notes: &mut Vec<String>, phase: &str) -> Option<WashoutDesign> {
+    let tried = checked_design_by(model, keep, OBSERVER_R, &|_| None);
+    notes.extend(attempt_notes(&tried, phase));
+    tried.design
+}
+
+/// The weight back-off of [`checked_design`] with the observer's measurement weight given and a
+/// further check: `extra` returns why a design that passed the policy is refused (then the
+/// next, weaker weight is tried), or `None` to accept it. The log of every attempt is typed.
 pub fn checked_design_by(
     model: &StateSpace,
     keep: f64,
     r_obs: f64,
-    extra: &dyn Fn(&WashoutDesign) -> Option<String>,
-    notes: &mut Vec<String>,
-    phase: &str,
-) -> Option<WashoutDesign> {
-    let mut q = 1.0;
-    for _ in 0..9 {
-        match modal_design(model, q, keep, r_obs) {
-            Ok(d)
-                if d.diagnostics.closed_loop_stable
-                    && d.diagnostics.peak_gain < 50.0
-                    && d.diagnostics.controller_poles.iter().all(|z| z.norm() < 0.995)
-                    && d.diagnostics.margins.modulus_margin >= MIN_MODULUS_MARGIN =>
-            {
-                match extra(&d) {
-                    None => {
-                        if q < 1.0 {
-                            notes.push(format!("{phase}: state weight cut to {q:.3} to pass the checks"));
-                        }
-                        return Some(d);
-                    }
-                    Some(why) => notes.push(format!("{phase}: design with q = {q:.2e} rejected: {why}")),
+    extra: &dyn Fn(&WashoutDesign) -> Option<acceptance::Rejection>,
+) -> acceptance::BackedOff {
+    acceptance::back_off(
+        model,
+        &|q| modal_design(model, q, keep, r_obs),
+        &policy(),
+        extra,
+        acceptance::BackOff::default(),
+    )
+}
+
+/// The notes of a weight back-off: refusals, the weight that passed, or that nothing did.
+pub fn attempt_notes(tried: &acceptance::BackedOff, phase: &str) -> Vec<String> {
+    use acceptance::Outcome;
+    let mut notes = Vec::new();
+    for a in &tried.attempts {
+        match &a.outcome {
+            Outcome::Accepted if a.weight < 1.0 => notes.push(format!(
+                "{phase}: state weight cut to {:.3} to pass the checks",
+                a.weight
+            )),
+            Outcome::Accepted => {}
+            Outcome::Failed(e) => notes.push(format!("{phase}: design with q = {:.3} refused: {e}", a.weight)),
+            // Designs that merely miss a margin are the normal course of the back-off.
+            Outcome::Rejected(r) => {
+                if let Some(r) = r.iter().find(|r| !is_margin(r)) {
+                    notes.push(format!("{phase}: design with q = {:.2e} rejected: {r}", a.weight));
                 }
             }
-            Ok(_) => {}
-            Err(e) => notes.push(format!("{phase}: design with q = {q:.3} refused: {e}")),
         }
-        q /= 3.0;
     }
-    notes.push(format!("{phase}: no design passed the checks; phase skipped"));
-    None
+    if tried.design.is_none() {
+        notes.push(format!("{phase}: no design passed the checks; phase skipped"));
+    }
+    notes
+}
+
+fn is_margin(r: &acceptance::Rejection) -> bool {
+    use acceptance::Rejection::*;
+    matches!(
+        r,
+        ModulusMargin { .. } | ControllerPole { .. } | PeakGain { .. } | ClosedLoopUnstable { .. }
+    )
 }
 
 /// The conventional observer-based controller with the same F and L: x̂⁺ = (A + BF + LC + LDF)

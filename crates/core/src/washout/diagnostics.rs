@@ -42,8 +42,24 @@ pub struct Diagnostics {
     pub closed_loop_poles: Vec<C64>,
     /// eig(A + BF) ∪ eig(A + LC), when the gains are known.
     pub predicted_poles: Option<Vec<C64>>,
-    /// Largest distance between the two pole sets after matching.
+    /// Largest distance between the two pole sets after matching (a forward error: for a
+    /// pole shared by A + BF and A + LC the closed loop has a double, often defective,
+    /// eigenvalue that no eigenvalue routine computes better than about √ε).
     pub pole_mismatch: Option<f64>,
+    /// The backward error of the closed loop, when the gains are known: in the coordinates
+    /// [x; w − x] the matrix A_c of (16) must be block upper triangular with diagonal blocks
+    /// A + BF and A + LC (the proof of Theorem 1); this is the largest Frobenius norm of the
+    /// (2,1) block and of the two diagonal blocks' deviations, relative to
+    /// max(1, ‖A + BF‖_F, ‖A + LC‖_F) — not to ‖A_c‖, which a nearly ill-posed loop (D̂D ≈ I)
+    /// inflates. Small means: the realized loop is within that relative perturbation of a loop
+    /// with exactly the poles eig(A + BF) ∪ eig(A + LC), however sensitive those poles are.
+    pub structure_residual: Option<f64>,
+    /// The closed-loop poles against eig(A + BF) ∪ eig(A + LC) by clusters: predicted poles
+    /// closer than [`CLUSTER_TOL`] (relative) form one cluster, and the mean of the closed-loop
+    /// poles matched to a cluster is compared with the cluster's mean (the mean of a cluster
+    /// of eigenvalues is well conditioned even where its members are not). Largest difference
+    /// relative to max(1, |pole|).
+    pub pole_cluster_mismatch: Option<f64>,
     /// Is the closed loop asymptotically stable?
     pub closed_loop_stable: bool,
     /// ‖K(1)‖₂ (‖K(0)‖₂ in continuous time).
@@ -114,6 +130,10 @@ pub fn diagnose(
     let pole_mismatch = predicted_poles
         .as_ref()
         .map(|p| linalg::pole_distance(p, &closed_loop_poles));
+    let structure_residual = gains.map(|(f, l)| structure_residual(plant, cl.a(), f, l));
+    let pole_cluster_mismatch = predicted_poles
+        .as_ref()
+        .map(|p| cluster_mismatch(p, &closed_loop_poles));
     let wc = check(k)?;
     let controller_poles = k.poles()?;
     let ss = dom.steady_state_point();
@@ -148,6 +168,8 @@ pub fn diagnose(
         closed_loop_poles,
         predicted_poles,
         pole_mismatch,
+        structure_residual,
+        pole_cluster_mismatch,
         closed_loop_stable,
         blocking_residual: wc.residual,
         blocking_residual_rel: wc.relative_residual,
@@ -159,6 +181,68 @@ pub fn diagnose(
         peak_gain_freq: peak.1,
         margins,
     })
+}
+
+/// Predicted poles closer than this (relative to max(1, |pole|)) are one cluster in
+/// [`Diagnostics::pole_cluster_mismatch`].
+pub const CLUSTER_TOL: f64 = 1e-4;
+
+/// See [`Diagnostics::pole_cluster_mismatch`].
+fn cluster_mismatch(predicted: &[C64], computed: &[C64]) -> f64 {
+    if predicted.len() != computed.len() {
+        return f64::INFINITY;
+    }
+    // Connected components of "closer than CLUSTER_TOL".
+    let near = |a: C64, b: C64| (a - b).norm() <= CLUSTER_TOL * a.norm().max(b.norm()).max(1.0);
+    let mut label: Vec<usize> = (0..predicted.len()).collect();
+    for i in 0..predicted.len() {
+        for j in 0..i {
+            if near(predicted[i], predicted[j]) {
+                let (old, new) = (label[i].max(label[j]), label[i].min(label[j]));
+                label.iter_mut().filter(|l| **l == old).for_each(|l| *l = new);
+            }
+        }
+    }
+    let mut used = vec![false; computed.len()];
+    let mut worst = 0.0f64;
+    let mut clusters: Vec<usize> = label.clone();
+    clusters.sort_unstable();
+    clusters.dedup();
+    for c in clusters {
+        let members: Vec<C64> = (0..predicted.len())
+            .filter(|&i| label[i] == c)
+            .map(|i| predicted[i])
+            .collect();
+        let k = members.len() as f64;
+        let center = members.iter().sum::<C64>() / k;
+        let mut picked = C64::new(0.0, 0.0);
+        for _ in 0..members.len() {
+            let j = (0..computed.len())
+                .filter(|&j| !used[j])
+                .min_by(|&a, &b| (computed[a] - center).norm().total_cmp(&(computed[b] - center).norm()));
+            let Some(j) = j else { return f64::INFINITY };
+            used[j] = true;
+            picked += computed[j];
+        }
+        worst = worst.max((picked / k - center).norm() / center.norm().max(1.0));
+    }
+    worst
+}
+
+/// See [`Diagnostics::structure_residual`]; `ac` is A_c of (16) in the state order [x; w].
+fn structure_residual(plant: &StateSpace, ac: &DMatrix<f64>, f: &DMatrix<f64>, l: &DMatrix<f64>) -> f64 {
+    let n = plant.nstates();
+    if ac.nrows() != 2 * n {
+        return f64::INFINITY;
+    }
+    // With T = [I 0; I I]: T⁻¹ A_c T = [A11 + A12, A12; A21 + A22 − A11 − A12, A22 − A12].
+    let blk = |i: usize, j: usize| ac.view((i * n, j * n), (n, n)).into_owned();
+    let (a11, a12, a21, a22) = (blk(0, 0), blk(0, 1), blk(1, 0), blk(1, 1));
+    let (abf, alc) = (plant.a() + plant.b() * f, plant.a() + l * plant.c());
+    let e11 = (&a11 + &a12 - &abf).norm();
+    let e21 = (&a21 + &a22 - &a11 - &a12).norm();
+    let e22 = (&a22 - &a12 - &alc).norm();
+    e11.max(e21).max(e22) / abf.norm().max(alc.norm()).max(1.0)
 }
 
 /// Margins from sampled responses (ω, P(ω), K(ω)); crossings are located by linear

@@ -16,6 +16,7 @@
 //!
 //! No Rust crate does washout design; this module is written for this project.
 
+pub mod acceptance;
 pub mod baselines;
 pub mod diagnostics;
 pub mod gains;
@@ -33,10 +34,64 @@ pub use gains::{ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeed
 /// (Q′ = F (I − A)⁻¹ L) and the controller gains grow like 1/distance.
 pub const EXISTENCE_TOL: f64 = 1e-8;
 
-/// Reciprocal condition of I + Q′D below which (F, L) is treated as outside the set S of
-/// Theorems 1/2: R = I − A + LDF (R₄ = A − LDF) is then nearly singular and the controller
-/// gains grow like 1/rcond (seen: ‖Â‖ ≈ 1e10 at rcond ≈ 1e-10).
-pub const IQD_RCOND_MIN: f64 = 1e-8;
+/// Well-posedness tolerance: a matrix the design inverts — I + Q′D (I + QD), R = I − A + LDF
+/// (R₄ = A − LDF) of Remark 1 / (21), and I − D̂D of the loop (16) — is refused when its
+/// smallest singular value is below this times the sum of the norms of its terms
+/// (e.g. ‖I‖ + ‖Q′‖‖D‖). Closer than that, (F, L) is numerically on the boundary of S′ and the
+/// controller gains grow like 1/σ_min (seen: ‖[Â B̂; Ĉ D̂]‖ ≈ 1e12 at 1 + Q′D = −1e-11).
+/// Singular values are absolute, so the test fires for single-input plants too (a ratio
+/// σ_min/σ_max is 1 for every 1×1 matrix).
+pub const WELLPOSED_TOL: f64 = 1e-8;
+
+/// Fails with [`Error::NearlySingular`] when σ_min(`m`) ≤ [`WELLPOSED_TOL`] · `scale`.
+fn well_posed(m: &DMatrix<f64>, scale: f64, what: &'static str) -> Result<()> {
+    let sigma_min = linalg::singular_values(m).last().copied().unwrap_or(f64::INFINITY);
+    let scale = scale.max(f64::MIN_POSITIVE);
+    if sigma_min.is_nan() || sigma_min <= WELLPOSED_TOL * scale {
+        return Err(Error::NearlySingular {
+            what,
+            sigma_min,
+            scale,
+            tol: WELLPOSED_TOL,
+        });
+    }
+    Ok(())
+}
+
+/// [`well_posed`] for a matrix R = Σ terms acting on the plant's states, in the coordinates
+/// that balance R (a diagonal similarity by powers of two, Parlett–Reinsch): σ_min(R) and the
+/// norms of its terms are not invariant under a scaling of the states, the decision is.
+fn well_posed_states(terms: &[&DMatrix<f64>], what: &'static str) -> Result<()> {
+    let mut r = terms
+        .iter()
+        .fold(DMatrix::zeros(terms[0].nrows(), terms[0].ncols()), |acc, t| acc + *t);
+    if r.is_empty() || !r.iter().all(|v| v.is_finite()) {
+        return well_posed(&r, 1.0, what);
+    }
+    let d = nalgebra::linalg::balancing::balance_parlett_reinsch(&mut r);
+    let scaled = |t: &DMatrix<f64>| DMatrix::from_fn(t.nrows(), t.ncols(), |i, j| t[(i, j)] * d[j] / d[i]);
+    let scale: f64 = terms.iter().map(|t| norm2(&scaled(t))).sum();
+    well_posed(&r, scale, what)
+}
+
+/// Solves `m x = b` for a matrix `m` acting on the plant's states in the coordinates that
+/// balance it (x = D y, (D⁻¹ m D) y = D⁻¹ b, D by powers of two): the conditioning check of
+/// [`linalg::solve`] then sees the matrix as it is, not as the units of the states make it.
+fn solve_states(m: &DMatrix<f64>, b: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>> {
+    if m.is_empty() || !m.iter().all(|v| v.is_finite()) || m.nrows() != b.nrows() {
+        return linalg::solve(m, b, what);
+    }
+    let mut mb = m.clone();
+    let d = nalgebra::linalg::balancing::balance_parlett_reinsch(&mut mb);
+    let bb = DMatrix::from_fn(b.nrows(), b.ncols(), |i, j| b[(i, j)] / d[i]);
+    let y = linalg::solve(&mb, &bb, what)?;
+    Ok(DMatrix::from_fn(y.nrows(), y.ncols(), |i, j| y[(i, j)] * d[i]))
+}
+
+/// Spectral norm (0 for an empty matrix).
+fn norm2(m: &DMatrix<f64>) -> f64 {
+    linalg::singular_values(m).first().copied().unwrap_or(0.0)
+}
 
 /// Relative blocking-zero residual below which [`check`] calls a controller a washout controller.
 pub const WASHOUT_TOL: f64 = 1e-9;
@@ -58,8 +113,9 @@ fn steady_state_name(domain: Domain) -> &'static str {
 
 /// Existence condition of Theorems 1/2 for a plant: Ok with the distance of its nearest pole to
 /// s = 0 / z = 1, or [`Error::NoWashout`] when that distance is below [`EXISTENCE_TOL`] ·
-/// max(1, spectral radius) — a criterion that does not depend on how the states are scaled —
-/// or when A / I − A is singular to working precision.
+/// max(1, spectral radius). The poles come from the balanced eigenvalue computation, so the
+/// decision does not depend on how the states are scaled (a diagonal similarity changes
+/// neither the poles nor this test; a condition number of A or I − A would).
 pub fn existence(plant: &StateSpace) -> Result<f64> {
     if plant.nstates() == 0 {
         return Ok(f64::INFINITY);
@@ -69,8 +125,7 @@ pub fn existence(plant: &StateSpace) -> Result<f64> {
     let poles = plant.poles()?;
     let dist = poles.iter().map(|p| (p - ss).norm()).fold(f64::INFINITY, f64::min);
     let radius = poles.iter().map(|p| p.norm()).fold(0.0, f64::max);
-    let rc = linalg::rcond(&steady_state_matrix(plant.a(), dom));
-    if dist <= EXISTENCE_TOL * radius.max(1.0) || rc < linalg::RCOND_MIN {
+    if dist.is_nan() || dist <= EXISTENCE_TOL * radius.max(1.0) {
         return Err(Error::NoWashout {
             at: steady_state_name(dom),
             distance: dist,
@@ -158,7 +213,8 @@ fn check_gains(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Result
 }
 
 /// Q = −F A⁻¹ L (Theorem 1) or Q′ = F (I − A)⁻¹ L (Theorem 2), and the check that I + Q D
-/// is nonsingular.
+/// is nonsingular in absolute terms: σ_min(I + Q′D) > [`WELLPOSED_TOL`] · (1 + ‖Q′‖‖D‖),
+/// else [`Error::NearlySingular`] ((F, L) is numerically outside the set S′).
 pub fn q_matrix(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     existence(plant)?;
     check_gains(plant, f, l)?;
@@ -167,19 +223,18 @@ pub fn q_matrix(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Resul
         Domain::Continuous => "A",
         Domain::Discrete(_) => "I - A",
     };
-    let x = linalg::solve(&steady_state_matrix(plant.a(), dom), l, what)?;
+    let x = solve_states(&steady_state_matrix(plant.a(), dom), l, what)?;
     let q = match dom {
         Domain::Continuous => -(f * x),
         Domain::Discrete(_) => f * x,
     };
     let r = plant.ninputs();
     let iqd = DMatrix::identity(r, r) + &q * plant.d();
-    let rc = linalg::rcond(&iqd);
-    if rc < IQD_RCOND_MIN {
-        return Err(Error::IllPosed(format!(
-            "I + Q'D is singular (rcond {rc:.2e}): (F, L) is outside the set S of Theorem 1/2"
-        )));
-    }
+    let name = match dom {
+        Domain::Continuous => "I + QD",
+        Domain::Discrete(_) => "I + Q'D",
+    };
+    well_posed(&iqd, 1.0 + norm2(&q) * norm2(plant.d()), name)?;
     Ok(q)
 }
 
@@ -187,8 +242,9 @@ pub fn q_matrix(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Resul
 /// forms — (21) in continuous time with R₄ = A − L D F, Remark 1 in discrete time with
 /// R = I − A + L D F. The controller lives in the plant's time domain and has n states.
 ///
-/// Checks the existence condition, the shapes of F and L and that I + Q′D is nonsingular;
-/// does *not* require A + BF and A + LC to be stable (see [`design`] for that).
+/// Checks the existence condition, the shapes of F and L and the well-posedness of I + Q′D and
+/// R (R₄) in absolute terms ([`WELLPOSED_TOL`]); does *not* require A + BF and A + LC to be
+/// stable (see [`design`] for that).
 pub fn from_gains(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Result<StateSpace> {
     q_matrix(plant, f, l)?;
     let (a, b, c, d) = (plant.a(), plant.b(), plant.c(), plant.d());
@@ -198,10 +254,11 @@ pub fn from_gains(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Res
     match plant.domain() {
         Domain::Discrete(_) => {
             let r = &id - a + &ldf;
+            well_posed_states(&[&(&id - a), &ldf], "R = I - A + LDF")?;
             let p = &id - a - b * f; // I − A − BF
             let o = &id - a - l * c; // I − A − LC
-            let ri_o = linalg::solve(&r, &o, "R = I - A + LDF")?;
-            let ri_l = linalg::solve(&r, l, "R = I - A + LDF")?;
+            let ri_o = solve_states(&r, &o, "R = I - A + LDF")?;
+            let ri_l = solve_states(&r, l, "R = I - A + LDF")?;
             let ah = &id - &p * &ri_o;
             let bh = -(&p * &ri_l);
             let ch = f * &ri_o;
@@ -210,10 +267,11 @@ pub fn from_gains(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Res
         }
         Domain::Continuous => {
             let r4 = a - &ldf;
+            well_posed_states(&[a, &(-&ldf)], "R4 = A - LDF")?;
             let p = a + b * f;
             let o = a + l * c;
-            let ri_o = linalg::solve(&r4, &o, "R4 = A - LDF")?;
-            let ri_l = linalg::solve(&r4, l, "R4 = A - LDF")?;
+            let ri_o = solve_states(&r4, &o, "R4 = A - LDF")?;
+            let ri_l = solve_states(&r4, l, "R4 = A - LDF")?;
             let ah = &p * &ri_o;
             let bh = -(&p * &ri_l);
             let ch = f * &ri_o;
@@ -276,7 +334,9 @@ pub struct WashoutDesign {
 }
 
 /// Designs a washout controller: chooses F and L by `spec`, requires A + BF and A + LC to be
-/// stable, builds the controller by Theorem 1/2 and computes its [`Diagnostics`].
+/// stable, builds the controller by Theorem 1/2 and computes its [`Diagnostics`]; see
+/// [`design_from_gains`] for the checks on the controller, and [`acceptance`] for the policy
+/// (including how close placed poles must come to the requested ones).
 pub fn design(plant: &StateSpace, spec: &DesignSpec) -> Result<WashoutDesign> {
     existence(plant)?;
     let f = gains::state_feedback(plant, &spec.state_feedback)?;
@@ -285,6 +345,15 @@ pub fn design(plant: &StateSpace, spec: &DesignSpec) -> Result<WashoutDesign> {
 }
 
 /// [`design`] for given F and L (which must make A + BF and A + LC stable).
+///
+/// Never hands out a controller that is numerically broken: the loop (16) ill-posed
+/// (σ_min(I − D̂D) ≤ [`WELLPOSED_TOL`] · (1 + ‖D̂‖‖D‖), [`Error::NearlySingular`]), the closed
+/// loop on the model unstable, or |K(1)| above 1e-9 relative to the terms that cancel
+/// ([`Error::Rejected`] with the typed reason). The other limits — the closed-loop pole
+/// mismatch, the margins — depend on what the controller is for: check them with
+/// [`acceptance::assess`] and a [`acceptance::Policy`] (the `washout design` command uses
+/// [`acceptance::Policy::numerical`], the experiment and the console
+/// [`acceptance::Policy::apply`]).
 pub fn design_from_gains(plant: &StateSpace, f: DMatrix<f64>, l: DMatrix<f64>) -> Result<WashoutDesign> {
     check_gains(plant, &f, &l)?;
     let dom = plant.domain();
@@ -299,10 +368,16 @@ pub fn design_from_gains(plant: &StateSpace, f: DMatrix<f64>, l: DMatrix<f64>) -
         }
     }
     let controller = from_gains(plant, &f, &l)?;
-    // Theorems 1/2 guarantee a washout controller; rounding does not when (F, L) is close to
-    // the boundary of S. Never hand out a controller that fails Definition 2/3.
+    let dd = controller.d() * plant.d();
+    well_posed(
+        &(DMatrix::identity(dd.nrows(), dd.ncols()) - &dd),
+        1.0 + norm2(controller.d()) * norm2(plant.d()),
+        "I - D̂D",
+    )?;
+    // Â (I − Â) too ill-conditioned to evaluate K(0) (K(1)) at all: the blocking zero cannot
+    // be verified.
     let wc = check(&controller)?;
-    if !wc.is_washout {
+    if controller.nstates() > 0 && wc.rcond < linalg::RCOND_MIN {
         let what = match dom {
             Domain::Continuous => "Â of the designed controller (K(0) cannot be verified)",
             Domain::Discrete(_) => "I - Â of the designed controller (K(1) cannot be verified)",
@@ -313,6 +388,15 @@ pub fn design_from_gains(plant: &StateSpace, f: DMatrix<f64>, l: DMatrix<f64>) -
         });
     }
     let diagnostics = diagnostics::diagnose(plant, &controller, Some((&f, &l)))?;
+    let verdict = acceptance::assess(plant, &diagnostics, None, &acceptance::Policy::numerical());
+    if let Some(r) = verdict.rejections.into_iter().find(|r| {
+        matches!(
+            r,
+            acceptance::Rejection::ClosedLoopUnstable { .. } | acceptance::Rejection::BlockingResidual { .. }
+        )
+    }) {
+        return Err(Error::Rejected(r));
+    }
     Ok(WashoutDesign {
         controller,
         f,
