@@ -151,6 +151,7 @@ fn design_named(
     spec: &DesignSpec,
 ) -> Result<washout::WashoutDesign, (&'static str, washout_core::Error)> {
     washout::existence(plant).map_err(|e| ("plant", e))?;
+    washout::stabilizable_and_detectable(plant).map_err(|e| ("plant", e))?;
     let f = washout::gains::state_feedback(plant, &spec.state_feedback)
         .map_err(|e| ("state feedback F (--state-poles / LQR weights)", e))?;
     let l = washout::gains::observer(plant, &spec.observer)

@@ -1534,3 +1534,40 @@ fn inspect_states_the_policies_verdict() {
     ]);
     assert!(r.stdout.contains("design policy: accepted\n"), "{r:?}");
 }
+
+#[test]
+fn design_refuses_unstabilizable_and_undetectable_plants_naming_the_mode() {
+    // An unstable mode (1.2, resp. 0.7 in continuous time) that u cannot reach, or y cannot
+    // see: every method refuses with exit 1 and names the mode.
+    let cases = [
+        (
+            r#"{"a": [[1.2, 0.0], [0.0, 0.5]], "b": [[0.0], [1.0]], "c": [[1.0, 1.0]], "d": [[0.0]], "dt": 0.02}"#,
+            "1.200000",
+            "uncontrollable",
+        ),
+        (
+            r#"{"a": [[1.2, 0.0], [0.0, 0.5]], "b": [[1.0], [1.0]], "c": [[0.0, 1.0]], "d": [[0.0]], "dt": 0.02}"#,
+            "1.200000",
+            "unobservable",
+        ),
+        (
+            r#"{"a": [[0.7, 0.0], [0.0, -2.0]], "b": [[0.0], [1.0]], "c": [[1.0, 1.0]], "d": [[0.0]]}"#,
+            "0.700000",
+            "uncontrollable",
+        ),
+    ];
+    for (plant, mode, what) in cases {
+        for args in [
+            &["--method", "lqr"][..],
+            &["--method", "modal"],
+            &["--state-poles=-0.5,-0.4", "--observer-poles=-0.3,-0.2"],
+        ] {
+            let args: Vec<&str> = if plant.contains("dt") && args[0].starts_with("--state") {
+                vec!["--state-poles=0.5,0.4", "--observer-poles=0.3,0.2"]
+            } else {
+                args.to_vec()
+            };
+            design_fails(plant, &args, 1, &["plant mode", mode, what, "not stable"]);
+        }
+    }
+}

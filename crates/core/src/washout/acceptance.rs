@@ -147,7 +147,7 @@ fn at_most(v: f64, limit: f64) -> bool {
 }
 
 /// A pole as `0.900000` or `0.800000+0.100000i`.
-fn pole_text(p: C64) -> String {
+pub(crate) fn pole_text(p: C64) -> String {
     if p.im == 0.0 {
         format!("{:.6}", p.re)
     } else {

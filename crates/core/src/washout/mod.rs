@@ -135,6 +135,40 @@ pub fn existence(plant: &StateSpace) -> Result<f64> {
     Ok(dist)
 }
 
+/// Stabilizability and detectability, the standing assumption of Theorems 1/2 (Section III:
+/// controllability and observability "can be relaxed to stabilizability and detectability"):
+/// every mode that is not strictly stable must be controllable from u (else no F makes A + BF
+/// stable) and observable from y (else no L makes A + LC stable). Refused with
+/// [`Error::NotStabilizing`] naming the first offending mode and its distance from the
+/// stability boundary; uses the PBH tests of [`StateSpace::uncontrollable_modes`].
+pub fn stabilizable_and_detectable(plant: &StateSpace) -> Result<()> {
+    let dom = plant.domain();
+    let boundary = match dom {
+        Domain::Continuous => "Re s",
+        Domain::Discrete(_) => "|z|",
+    };
+    for (modes, what, gain) in [
+        (
+            plant.uncontrollable_modes()?,
+            "uncontrollable from the input u",
+            "A + BF",
+        ),
+        (plant.unobservable_modes()?, "unobservable from the output y", "A + LC"),
+    ] {
+        if let Some(p) = modes.into_iter().find(|&p| !dom.is_stable_pole(p)) {
+            let size = match dom {
+                Domain::Continuous => p.re,
+                Domain::Discrete(_) => p.norm(),
+            };
+            return Err(Error::NotStabilizing(format!(
+                "the plant mode {} ({boundary} = {size:.6}) is not stable and {what}: no gain makes {gain} stable",
+                acceptance::pole_text(p)
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Result of [`check`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct WashoutCheck {
@@ -339,6 +373,7 @@ pub struct WashoutDesign {
 /// (including how close placed poles must come to the requested ones).
 pub fn design(plant: &StateSpace, spec: &DesignSpec) -> Result<WashoutDesign> {
     existence(plant)?;
+    stabilizable_and_detectable(plant)?;
     let f = gains::state_feedback(plant, &spec.state_feedback)?;
     let l = gains::observer(plant, &spec.observer)?;
     design_from_gains(plant, f, l)
