@@ -510,6 +510,27 @@ fn rejections_of_design_md_section_1() {
             observer: obs.clone(),
         },
     );
+    // Unstable and uncontrollable: no gain stabilizes it, whatever is requested.
+    assert!(
+        matches!(&e, Err(Error::NotStabilizing(m)) if m.contains("1.100000") && m.contains("uncontrollable")),
+        "{e:?}"
+    );
+    // Stable but uncontrollable (0.5 with B = [1; 0]), and the request moves it.
+    let ps = StateSpace::discrete(
+        DMatrix::from_row_slice(2, 2, &[1.1, 0.0, 0.0, 0.5]),
+        DMatrix::from_row_slice(2, 1, &[1.0, 0.0]),
+        DMatrix::from_row_slice(1, 2, &[1.0, 1.0]),
+        DMatrix::zeros(1, 1),
+        dt,
+    )
+    .unwrap();
+    let e = washout::design(
+        &ps,
+        &DesignSpec {
+            state_feedback: poles(&[C64::new(0.3, 0.0), C64::new(0.4, 0.0)]),
+            observer: obs.clone(),
+        },
+    );
     assert!(matches!(e, Err(Error::CannotMove { .. })), "{e:?}");
     // Gains that do not stabilize.
     let e = washout::design(
