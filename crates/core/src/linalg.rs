@@ -1,7 +1,27 @@
 //! Small dense linear-algebra helpers on top of nalgebra: checked solves with a condition
-//! estimate, eigenvalues, orthonormal bases, and the ordered complex Schur form (nalgebra has
-//! the Schur decomposition but no reordering; the swap below is the Givens-rotation exchange
-//! of adjacent diagonal entries, as in LAPACK's `ztrexc`).
+//! estimate, eigenvalues, orthonormal bases, diagonal balancing, and the ordered complex Schur
+//! form (nalgebra has the Schur decomposition but no reordering; the swap below is the
+//! Givens-rotation exchange of adjacent diagonal entries, as in LAPACK's `ztrexc`).
+//!
+//! **Balancing.** nalgebra's Schur decomposition does not balance, so the eigenvalues of a
+//! matrix whose states are scaled very differently (a plant in mm and km, A → T⁻¹AT with
+//! T = diag(10^±4)) come out with errors of order ε‖T⁻¹AT‖ instead of ε‖A‖: 2.5e-3 instead of
+//! 1e-15 on such a six-state plant. [`balance`] and [`balance_system`] compute a diagonal
+//! similarity D (entries exact powers of two, so applying it introduces no rounding) that
+//! makes the rows and columns of D⁻¹AD of comparable norm: the iteration of B. N. Parlett and
+//! C. Reinsch, "Balancing a matrix for calculation of eigenvalues and eigenvectors", *Numer.
+//! Math.* 13 (1969) 293–304 (EISPACK `balanc`, LAPACK `dgebal`'s scaling step), in the 2-norm
+//! and excluding the diagonal (which the similarity does not change). [`balance_system`]
+//! balances the whole system matrix [A B; C 0] by a state scaling only (A → D⁻¹AD,
+//! B → D⁻¹B, C → CD), in the spirit of SLICOT `TB01ID` / MATLAB `ssbal`. No permutations are
+//! used (LAPACK's first step isolates eigenvalues exposed by a triangular structure; they are
+//! computed exactly without it), so D is diagonal and every caller undoes it by a scaling.
+//! [`eigvals`] always balances; [`ordered_schur`] computes the Schur form of exactly the
+//! matrix it is given (the Lyapunov solver relies on that), so callers that want a balanced
+//! Schur form pass it [`Balancing::a`] and undo D themselves. nalgebra has a Parlett–Reinsch
+//! routine (`balance_parlett_reinsch`), but it balances a square matrix only (not the system
+//! matrix with B and C), has no iteration limit and no guard against overflow of the scale
+//! factors, hence the one below.
 
 use crate::error::{Error, Result};
 use nalgebra::{Complex, DMatrix, DVector};
@@ -99,12 +119,19 @@ pub fn inv(a: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>> {
     solve(a, &DMatrix::identity(a.nrows(), a.nrows()), what)
 }
 
-/// Eigenvalues of a real square matrix, sorted by real part then imaginary part.
+/// Eigenvalues of a real square matrix, sorted by real part then imaginary part, computed on
+/// the balanced matrix D⁻¹AD ([`balance`]): accurate to about ε‖D⁻¹AD‖ times the
+/// eigenvalues' condition, whatever the scaling of the states.
 pub fn eigvals(a: &DMatrix<f64>) -> Result<Vec<C64>> {
     if a.is_empty() {
         return Ok(Vec::new());
     }
     check_finite(a, "matrix whose eigenvalues are asked")?;
+    eigvals_of(balance(a).a(a))
+}
+
+/// Eigenvalues of `a` as given (no balancing), sorted.
+fn eigvals_of(a: DMatrix<f64>) -> Result<Vec<C64>> {
     // nalgebra's deflation test with tolerance ε can stall on well-conditioned repeated
     // eigenvalues (robust pole placement produces them): retry with looser tolerances.
     let iters = 100 * a.nrows().max(10);
@@ -129,6 +156,221 @@ pub fn eigvals(a: &DMatrix<f64>) -> Result<Vec<C64>> {
         .collect();
     sort_poles(&mut ev);
     Ok(ev)
+}
+
+/// A diagonal similarity D = diag(2^e₁, …, 2^eₙ) of the states, from [`balance`] or
+/// [`balance_system`]: balanced coordinates x_b = D⁻¹x, so A_b = D⁻¹AD, B_b = D⁻¹B, C_b = CD,
+/// and a state-feedback gain F_b of (A_b, B_b) is F = F_b D⁻¹ for (A, B). All scalings are by
+/// exact powers of two (no rounding unless an entry underflows, which the balancing avoids).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Balancing {
+    exponents: Vec<i32>,
+}
+
+impl Balancing {
+    /// No scaling (D = I) for n states.
+    pub fn identity(n: usize) -> Self {
+        Balancing { exponents: vec![0; n] }
+    }
+
+    /// Number of states.
+    pub fn len(&self) -> usize {
+        self.exponents.len()
+    }
+
+    /// True for zero states.
+    pub fn is_empty(&self) -> bool {
+        self.exponents.is_empty()
+    }
+
+    /// True when D = I.
+    pub fn is_identity(&self) -> bool {
+        self.exponents.iter().all(|&e| e == 0)
+    }
+
+    /// The diagonal of D.
+    pub fn scales(&self) -> Vec<f64> {
+        self.exponents.iter().map(|&e| scale2(1.0, e)).collect()
+    }
+
+    /// D⁻¹ A D.
+    pub fn a(&self, a: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| {
+            scale2(a[(i, j)], self.exponents[j] - self.exponents[i])
+        })
+    }
+
+    /// D⁻¹ B (B with n rows).
+    pub fn b(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(b.nrows(), b.ncols(), |i, j| scale2(b[(i, j)], -self.exponents[i]))
+    }
+
+    /// C D (C with n columns).
+    pub fn c(&self, c: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(c.nrows(), c.ncols(), |i, j| scale2(c[(i, j)], self.exponents[j]))
+    }
+
+    /// D X for a real or complex X with n rows: balanced-coordinate vectors (eigenvectors,
+    /// subspace bases, observer gains L = D L_b) back to the original coordinates.
+    pub fn to_original<T: nalgebra::ComplexField<RealField = f64>>(&self, x: &DMatrix<T>) -> DMatrix<T> {
+        DMatrix::from_fn(x.nrows(), x.ncols(), |i, j| {
+            let (mut v, mut e) = (x[(i, j)].clone(), self.exponents[i]);
+            while e.abs() > POW2_STEP {
+                v = v.scale(pow2(POW2_STEP * e.signum()));
+                e -= POW2_STEP * e.signum();
+            }
+            v.scale(pow2(e))
+        })
+    }
+
+    /// X D⁻¹ for X with n columns: a state-feedback gain of the balanced pair back to the
+    /// original coordinates (F = F_b D⁻¹).
+    pub fn gain_to_original(&self, f: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(f.nrows(), f.ncols(), |i, j| scale2(f[(i, j)], -self.exponents[j]))
+    }
+}
+
+/// 2^e, exact for |e| ≤ 1022.
+fn pow2(e: i32) -> f64 {
+    2f64.powi(e)
+}
+
+/// Largest power of two applied in one multiplication by [`scale2`].
+const POW2_STEP: i32 = 900;
+
+/// x · 2^e in steps of at most 2^900, so that a large exponent whose product is representable
+/// does not overflow on the way (exact unless the result is subnormal).
+fn scale2(mut x: f64, mut e: i32) -> f64 {
+    while e.abs() > POW2_STEP {
+        x *= pow2(POW2_STEP * e.signum());
+        e -= POW2_STEP * e.signum();
+    }
+    x * pow2(e)
+}
+
+/// Balanced entries stay within 2^±this (far from overflow and from the subnormal range, where
+/// a scaling by a power of two would round).
+const BALANCE_EXP_MAX: i32 = 960;
+
+/// Sweeps after which the balancing stops even if a step would still reduce the norm (a
+/// 10^±8 spread of the states needs a handful).
+const BALANCE_SWEEPS: usize = 100;
+
+/// The scale factors are powers of the radix 16 = 2^4 (as EISPACK's `balanc` on a base-16
+/// machine; LAPACK uses 2): a state whose row and column norms agree within a factor of about
+/// 16 is left alone, so a reasonably scaled matrix is not touched at all (its results are those
+/// of the unbalanced computation, bit for bit), while a spread of 10^±k between the states is
+/// reduced to row/column ratios within 16, which is all the eigenvalue accuracy needs.
+const RADIX_LOG2: i32 = 4;
+
+/// A step is taken only when it reduces the squared norm of the row and column by more than
+/// this fraction (Parlett–Reinsch's 0.95 test).
+const BALANCE_GAIN: f64 = 0.95;
+
+/// Balancing of a square matrix A alone (see the module docs): D with D⁻¹AD balanced.
+pub fn balance(a: &DMatrix<f64>) -> Balancing {
+    balance_system(a, None, None)
+}
+
+/// Balancing of the system matrix [A B; C 0] by a state scaling (SLICOT `TB01ID` with
+/// `JOB = 'A'`, or `'B'` / `'C'` when only B or only C is given): D such that the states'
+/// columns of [A; C D] and rows of [D⁻¹A D, D⁻¹B] have comparable 2-norms (the diagonal of A
+/// excluded). Each step multiplies state i by the power of 16 nearest to √(‖row‖/‖column‖)
+/// (in the logarithm), clipped so that no entry leaves 2^±960, and is taken when it reduces
+/// ‖column‖² + ‖row‖² by more than 5%; sweeps stop when none is taken (at most 100). A state
+/// whose off-diagonal column or row is zero is left alone. Non-finite input gives D = I (the
+/// callers reject it). O(n (n + r + m)) per sweep.
+pub fn balance_system(a: &DMatrix<f64>, b: Option<&DMatrix<f64>>, c: Option<&DMatrix<f64>>) -> Balancing {
+    let n = a.nrows();
+    let mut bal = Balancing::identity(n);
+    let finite = |m: Option<&DMatrix<f64>>| m.is_none_or(|m| m.iter().all(|v| v.is_finite()));
+    if n < 1 || a.ncols() != n || !finite(Some(a)) || !finite(b) || !finite(c) {
+        return bal;
+    }
+    if b.is_some_and(|b| b.nrows() != n) || c.is_some_and(|c| c.ncols() != n) {
+        return bal;
+    }
+    let mut a = a.clone();
+    let mut b = b.cloned().unwrap_or_else(|| DMatrix::zeros(n, 0));
+    let mut c = c.cloned().unwrap_or_else(|| DMatrix::zeros(0, n));
+    for _ in 0..BALANCE_SWEEPS {
+        let mut changed = false;
+        for i in 0..n {
+            let col = Norm::of(
+                a.column(i)
+                    .iter()
+                    .enumerate()
+                    .filter(|&(k, _)| k != i)
+                    .map(|(_, v)| *v)
+                    .chain(c.column(i).iter().copied()),
+            );
+            let row = Norm::of(
+                a.row(i)
+                    .iter()
+                    .enumerate()
+                    .filter(|&(k, _)| k != i)
+                    .map(|(_, v)| *v)
+                    .chain(b.row(i).iter().copied()),
+            );
+            if col.norm == 0.0 || row.norm == 0.0 {
+                continue;
+            }
+            // The column is multiplied by 2^t, the row divided by it; t a multiple of
+            // RADIX_LOG2, nearest to log2 √(‖row‖/‖column‖), and within the range limits.
+            let q = RADIX_LOG2 as f64;
+            let ideal = ((row.norm.log2() - col.norm.log2()) / (2.0 * q)).round();
+            let hi = ((BALANCE_EXP_MAX as f64 - col.max.log2()).min(BALANCE_EXP_MAX as f64 + row.min.log2()) / q)
+                .floor()
+                .min(1000.0 / q);
+            let lo = ((-(BALANCE_EXP_MAX as f64) - col.min.log2()).max(row.max.log2() - BALANCE_EXP_MAX as f64) / q)
+                .ceil()
+                .max(-1000.0 / q);
+            if !(lo <= hi) {
+                continue;
+            }
+            let t = (ideal.clamp(lo, hi) * q) as i32;
+            if t == 0 {
+                continue;
+            }
+            let f = pow2(t);
+            let (c1, r1) = (col.norm * f, row.norm / f);
+            let m = col.norm.max(row.norm).max(c1).max(r1);
+            let before = (col.norm / m).powi(2) + (row.norm / m).powi(2);
+            let after = (c1 / m).powi(2) + (r1 / m).powi(2);
+            if after >= BALANCE_GAIN * before {
+                continue;
+            }
+            a.column_mut(i).scale_mut(f);
+            c.column_mut(i).scale_mut(f);
+            a.row_mut(i).unscale_mut(f);
+            b.row_mut(i).unscale_mut(f);
+            bal.exponents[i] += t;
+            changed = true;
+        }
+        if !changed {
+            break;
+        }
+    }
+    bal
+}
+
+/// 2-norm, largest and smallest nonzero magnitude of a list of entries, without overflow.
+struct Norm {
+    norm: f64,
+    max: f64,
+    min: f64,
+}
+
+impl Norm {
+    fn of(v: impl Iterator<Item = f64> + Clone) -> Norm {
+        let max = v.clone().fold(0.0f64, |m, x| m.max(x.abs()));
+        let min = v.clone().filter(|x| *x != 0.0).fold(f64::INFINITY, |m, x| m.min(x.abs()));
+        if max == 0.0 {
+            return Norm { norm: 0.0, max, min };
+        }
+        let norm = max * v.map(|x| (x / max).powi(2)).sum::<f64>().sqrt();
+        Norm { norm, max, min }
+    }
 }
 
 /// Sorts poles by real part, then imaginary part (a deterministic order for printing/comparing).

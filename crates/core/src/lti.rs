@@ -3,6 +3,16 @@
 //! `x⁺ = A x + B u`, `y = C x + D u` with x⁺ = ẋ (continuous) or x(k+1) (discrete); n states,
 //! r inputs, m outputs. A [`StateSpace`] is validated on construction (dimensions, finite
 //! entries, a positive finite sampling time), so every method may assume a well-formed system.
+//!
+//! **Balancing.** Every eigenvalue, Schur and PBH computation here works on a balanced
+//! realization (A_b, B_b, C_b) = (S⁻¹AS, S⁻¹B, CS), S a diagonal of powers of two
+//! ([`crate::linalg::balance_system`], as SLICOT `TB01ID` / MATLAB `ssbal`), so that the poles,
+//! stability, the controllability and observability decisions, the frequency responses and the
+//! DC gain do not depend on the units of the states: a plant given in a badly scaled state basis
+//! (T⁻¹AT, T⁻¹B, CT with T = diag(10^±4)) gets the answers of the well-scaled one up to
+//! rounding. [`StateSpace::poles`] balances A alone ([`crate::linalg::eigvals`]); the PBH tests,
+//! [`StateSpace::freqresp_grid`] and [`StateSpace::dc_gain`] balance the whole system matrix
+//! [A B; C 0]. The matrices a [`StateSpace`] stores and returns are always the ones given.
 
 use crate::error::{Error, Result};
 use crate::linalg::{self, check_finite, C64};
@@ -183,7 +193,8 @@ impl StateSpace {
         (self.a, self.b, self.c, self.d, self.domain)
     }
 
-    /// Poles: the eigenvalues of A, sorted by real then imaginary part.
+    /// Poles: the eigenvalues of A (computed on the balanced A, [`linalg::eigvals`]), sorted by
+    /// real then imaginary part.
     pub fn poles(&self) -> Result<Vec<C64>> {
         linalg::eigvals(&self.a)
     }
@@ -229,7 +240,8 @@ impl StateSpace {
         Ok((y, x))
     }
 
-    /// Is the system asymptotically stable?
+    /// Is the system asymptotically stable? (From [`poles`](Self::poles), so independent of
+    /// the scaling of the states.)
     pub fn is_stable(&self) -> Result<bool> {
         Ok(self.poles()?.iter().all(|&p| self.domain.is_stable_pole(p)))
     }
@@ -280,21 +292,24 @@ impl StateSpace {
     }
 
     /// Steady-state (DC) gain: `D + C (−A)⁻¹ B` in continuous time, `D + C (I − A)⁻¹ B` in
-    /// discrete time. Fails when the system has a pole at s = 0 / z = 1.
+    /// discrete time, evaluated on the balanced realization (so the singularity test of the
+    /// solve does not depend on the scaling of the states). Fails when the system has a pole at
+    /// s = 0 / z = 1.
     pub fn dc_gain(&self) -> Result<DMatrix<f64>> {
         let n = self.nstates();
         if n == 0 {
             return Ok(self.d.clone());
         }
+        let (a, b, c) = self.balanced_parts();
         let m = match self.domain {
-            Domain::Continuous => -&self.a,
-            Domain::Discrete(_) => DMatrix::identity(n, n) - &self.a,
+            Domain::Continuous => -&a,
+            Domain::Discrete(_) => DMatrix::identity(n, n) - &a,
         };
         let what = match self.domain {
             Domain::Continuous => "A (pole at s = 0)",
             Domain::Discrete(_) => "I - A (pole at z = 1)",
         };
-        Ok(&self.d + &self.c * linalg::solve(&m, &self.b, what)?)
+        Ok(&self.d + &c * linalg::solve(&m, &b, what)?)
     }
 
     /// Frequency response at angular frequency ω (rad/s): G(jω), or G(e^{jωh}) in discrete time.
@@ -302,19 +317,21 @@ impl StateSpace {
         self.eval(self.domain.boundary_point(omega))
     }
 
-    /// Frequency responses on a grid of ω (rad/s) from one complex Schur form A = U T Uᴴ:
-    /// G = D + (C U)(zI − T)⁻¹(Uᴴ B), a triangular solve per point (O(n² r) instead of the
-    /// O(n³) factorization of [`eval`](Self::eval)). A point on a pole gives an error there.
+    /// Frequency responses on a grid of ω (rad/s) from one complex Schur form of the balanced
+    /// A_b = S⁻¹AS = U T Uᴴ ([`balanced`](Self::balanced)): G = D + (C_b U)(zI − T)⁻¹(Uᴴ B_b), a triangular solve per point
+    /// (O(n² r) instead of the O(n³) factorization of [`eval`](Self::eval)). A point on a pole
+    /// gives an error there.
     pub fn freqresp_grid(&self, omegas: &[f64]) -> Result<Vec<Result<DMatrix<C64>>>> {
         let d = linalg::to_complex(&self.d);
         let n = self.nstates();
         if n == 0 {
             return Ok(omegas.iter().map(|_| Ok(d.clone())).collect());
         }
-        let (u, t, _) = linalg::ordered_schur(&self.a, |_| false)?;
-        let cu = linalg::to_complex(&self.c) * &u;
-        let ub = u.adjoint() * linalg::to_complex(&self.b);
-        let scale = linalg::max_abs(&self.a).max(1.0);
+        let (a, b, c) = self.balanced_parts();
+        let (u, t, _) = linalg::ordered_schur(&a, |_| false)?;
+        let cu = linalg::to_complex(&c) * &u;
+        let ub = u.adjoint() * linalg::to_complex(&b);
+        let scale = linalg::max_abs(&a).max(1.0);
         Ok(omegas
             .iter()
             .map(|&w| {
@@ -528,18 +545,45 @@ impl StateSpace {
         krylov(&self.a.transpose(), &self.c.transpose()).transpose()
     }
 
-    /// Uncontrollable modes by the PBH test: the eigenvalues λ of A for which
-    /// σ_min([A − λI, B]) ≤ [`PBH_TOL`] · ‖[A, B]‖_F. σ_min([A − λI, B]) is the size of the
-    /// smallest perturbation of (A, B) that makes λ exactly uncontrollable, so the test asks
-    /// whether the mode is uncontrollable up to a relative perturbation of 1e-9 — far below the
-    /// accuracy of any identified model, far above rounding (≈1e-16·n).
+    /// Uncontrollable modes by the PBH test on the balanced realization (A_b, B_b) = (S⁻¹AS,
+    /// S⁻¹B) ([`balanced`](Self::balanced)): the eigenvalues λ of A for which
+    /// σ_min([A_b − λI, B_b]) ≤ [`PBH_TOL`] · ‖[A_b, B_b]‖_F. σ_min([A_b − λI, B_b]) is the size of
+    /// the smallest perturbation of (A_b, B_b) that makes λ exactly uncontrollable, so the test
+    /// asks whether the mode is uncontrollable up to a relative perturbation of 1e-9 — far below
+    /// the accuracy of any identified model, far above rounding (≈1e-16·n). Measuring it on the
+    /// balanced system makes the decision independent of the units of the states (on the
+    /// unbalanced T⁻¹AT, T⁻¹B the relative σ_min of a controllable mode shrinks with cond(T)).
     pub fn uncontrollable_modes(&self) -> Result<Vec<C64>> {
-        pbh(&self.a, &self.b)
+        let (a, b, _) = self.balanced_parts();
+        pbh(&a, &b)
     }
 
-    /// Unobservable modes by the dual PBH test (see [`uncontrollable_modes`](Self::uncontrollable_modes)).
+    /// Unobservable modes by the dual PBH test on (A_b, C_b) = (S⁻¹AS, CS), with the same S as
+    /// [`uncontrollable_modes`](Self::uncontrollable_modes).
     pub fn unobservable_modes(&self) -> Result<Vec<C64>> {
-        pbh(&self.a.transpose(), &self.c.transpose())
+        let (a, _, c) = self.balanced_parts();
+        pbh(&a.transpose(), &c.transpose())
+    }
+
+    /// The balanced realization (S⁻¹AS, S⁻¹B, CS, D) with S from
+    /// [`linalg::balance_system`] applied to [A B; C 0]: the same system (same transfer
+    /// function, poles, and controllability) in rescaled states x_b = S⁻¹x, S a diagonal of
+    /// powers of two, so the rescaling is exact.
+    pub fn balanced(&self) -> StateSpace {
+        let (a, b, c) = self.balanced_parts();
+        StateSpace {
+            a,
+            b,
+            c,
+            d: self.d.clone(),
+            domain: self.domain,
+        }
+    }
+
+    /// (S⁻¹AS, S⁻¹B, CS) of [`balanced`](Self::balanced).
+    fn balanced_parts(&self) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let bal = linalg::balance_system(&self.a, Some(&self.b), Some(&self.c));
+        (bal.a(&self.a), bal.b(&self.b), bal.c(&self.c))
     }
 
     pub fn is_controllable(&self) -> Result<bool> {

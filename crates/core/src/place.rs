@@ -28,19 +28,32 @@
 //!
 //! No Rust crate does robust MIMO pole placement, hence this module.
 //!
+//! **Balancing.** The placement is computed on the balanced pair (A_b, B_b) = (D⁻¹AD, D⁻¹B),
+//! D a diagonal of powers of two from [`crate::linalg::balance_system`] (A's rows together with
+//! B's, A's columns; the scaling step of LAPACK `dgebal` / SLICOT `TB01ID` on [A B]), and the
+//! gain is transformed back exactly: eig(A_b + B_b F_b) = eig(A + B F) for F = F_b D⁻¹. The
+//! uncontrollable-mode test, the rank decisions on S_λ and the choice of X are therefore made in
+//! coordinates where the states have comparable scale, so a plant given in badly scaled states
+//! (T⁻¹AT, T⁻¹B, T = diag(10^±4)) gets the same decisions as the well-scaled one (and for one
+//! input the same gain, F_s = F T); without balancing, a controllable mode of such a plant is
+//! declared uncontrollable. [`Placement::achieved`] are the eigenvalues of the balanced
+//! A_b + B_b F_b (balanced again by [`crate::linalg::eigvals`]), which are those of A + B F
+//! without the rounding a badly scaled A + B F would add. The observer gain is the dual
+//! placement of (Aᵀ, Cᵀ), balanced the same way.
+//!
 //! **Sign convention** (DESIGN.md §1): [`place`] returns F with `eig(A + B F)` = the requested
 //! poles, i.e. `F = −K` of `scipy.signal.place_poles` / python-control's `place`;
 //! [`place_observer`] returns L with `eig(A + L C)` = the requested poles.
 //!
 //! **Uncontrollable modes.** An eigenvalue μ of A is uncontrollable when the smallest singular
-//! value of `[A − μI, B]` is at most `pbh_tol · ‖[A B]‖₂` ([`PlaceOptions::pbh_tol`], 1e-9 by
+//! value of `[A_b − μI, B_b]` is at most `pbh_tol · ‖[A_b B_b]‖₂` (on the balanced pair) ([`PlaceOptions::pbh_tol`], 1e-9 by
 //! default: far above the ~1e-16 of an exactly uncontrollable mode in floating point, and small
 //! enough that only modes which would need gains of order 1e9 to move are refused). Such a mode
 //! stays a closed-loop pole whatever F is, so it must be among the requested poles; a requested
 //! pole on it is recognized by the same tolerance (U₁ᵀ(A − λI) loses rank), which widens S_λ.
 
 use crate::error::{Error, Result};
-use crate::linalg::{check_finite, pole_distance, C64};
+use crate::linalg::{balance_system, check_finite, pole_distance, C64};
 use nalgebra::{ComplexField, DMatrix, DVector, Dyn, SymmetricEigen, SVD};
 
 /// Tuning of [`place`] and [`place_observer`].
@@ -76,8 +89,10 @@ pub struct Placement {
     /// Largest |achieved − requested| after matching the two sets
     /// ([`crate::linalg::pole_distance`]).
     pub max_error: f64,
-    /// 2-norm condition number of the closed-loop eigenvector matrix X (unit columns): the
-    /// robustness measure (the placed poles move by at most about cond(X)·‖ΔA‖).
+    /// 2-norm condition number of the closed-loop eigenvector matrix X of A + B F in the given
+    /// coordinates (unit columns; scipy's measure): the robustness measure (the placed poles
+    /// move by at most about cond(X)·‖ΔA‖). X is optimized on the balanced pair, so for a badly
+    /// scaled plant this is at most cond(D) times the balanced X's condition number.
     pub eigvec_cond: f64,
     /// Number of sweeps performed (0 when X is determined without iterating).
     pub iterations: usize,
@@ -190,15 +205,15 @@ struct Slot {
 }
 
 fn place_impl(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
+    a_given: &DMatrix<f64>,
+    b_given: &DMatrix<f64>,
     poles: &[C64],
     opts: &PlaceOptions,
     names: &Names,
 ) -> Result<Placement> {
-    let (n, r) = b.shape();
-    check_finite(a, "A")?;
-    check_finite(b, names.input)?;
+    let (n, r) = b_given.shape();
+    check_finite(a_given, "A")?;
+    check_finite(b_given, names.input)?;
     if !poles.iter().all(|p| p.re.is_finite() && p.im.is_finite()) {
         return Err(Error::NonFinite("requested poles".into()));
     }
@@ -225,6 +240,11 @@ fn place_impl(
             converged: true,
         });
     }
+
+    // Everything below works on the balanced pair (A_b, B_b) = (D⁻¹AD, D⁻¹B), called a and b;
+    // the gain goes back as F = F_b D⁻¹ at the end.
+    let bal = balance_system(a_given, Some(b_given), None);
+    let (a, b) = (&bal.a(a_given), &bal.b(b_given));
 
     // B = U [Σ_q Vᵀ_q; 0]: U₀ = U[:, ..q], U₁ = U[:, q..], Z⁺ = V_q Σ_q⁻¹.
     let (u, q, sigma_q, z_pinv) = input_factor(b)?;
@@ -291,14 +311,8 @@ fn place_impl(
         (x, it, conv)
     };
 
-    // Condition number of the complex eigenvector matrix [.., x, x̄, ..] (unit columns): equal
-    // to that of X with the complex pairs' columns scaled by √2.
-    let mut xc = x.clone();
-    for s in slots.iter().filter(|s| s.pole.im != 0.0) {
-        xc.columns_mut(s.col, 2).scale_mut(std::f64::consts::SQRT_2);
-    }
-    let sv = singular_values(xc)?;
-    let (smax, smin) = (sv[0], sv[n - 1]);
+    // The balanced X must be invertible to working precision (F_b is computed with X⁻¹).
+    let (smax, smin) = eigvec_singular_values(&x, &slots)?;
     if smin <= n as f64 * f64::EPSILON * smax {
         return Err(Error::Singular {
             what: "closed-loop eigenvector matrix X (the poles cannot be assigned)".into(),
@@ -334,14 +348,40 @@ fn place_impl(
     check_finite(&gain, "computed gain (overflow)")?;
     let achieved = eigenvalues(&(a + b * &gain))?;
     let max_error = pole_distance(&achieved, poles);
+    // X of A + B F is D X_b (columns renormalized).
+    let eigvec_cond = if bal.is_identity() {
+        smax / smin
+    } else {
+        let (hi, lo) = eigvec_singular_values(&bal.to_original(&x), &slots)?;
+        hi / lo
+    };
+    let gain = bal.gain_to_original(&gain);
+    check_finite(&gain, "computed gain (overflow)")?;
     Ok(Placement {
         gain,
         achieved,
         max_error,
-        eigvec_cond: smax / smin,
+        eigvec_cond,
         iterations,
         converged,
     })
+}
+
+/// Largest and smallest singular value of the complex eigenvector matrix [.., x, x̄, ..] with
+/// unit columns, for a real X holding real eigenvectors and the pairs (Re x, Im x): equal to
+/// those of X with each real column normalized and each pair scaled to |x| = 1, then by √2.
+fn eigvec_singular_values(x: &DMatrix<f64>, slots: &[Slot]) -> Result<(f64, f64)> {
+    let mut xc = x.clone();
+    for s in slots {
+        let width = if s.pole.im == 0.0 { 1 } else { 2 };
+        let norm = xc.columns(s.col, width).norm();
+        if norm > 0.0 {
+            let f = if width == 2 { std::f64::consts::SQRT_2 } else { 1.0 } / norm;
+            xc.columns_mut(s.col, width).scale_mut(f);
+        }
+    }
+    let sv = singular_values(xc)?;
+    Ok((sv[0], sv[sv.len() - 1]))
 }
 
 /// Checks conjugate closure and returns one pole per slot: the real poles sorted, then one

@@ -11,6 +11,12 @@
 //! selected modes (Wᵀ A = A_s Wᵀ), F = F_s Wᵀ gives eig(A + BF) = eig(A_s + Wᵀ B F_s) ∪ the
 //! unselected eigenvalues. Modal observer: with V a basis of the right invariant subspace
 //! (A V = V A_s), L = V L_s gives eig(A + LC) = eig(A_s + L_s C V) ∪ the unselected ones.
+//!
+//! The modes are selected on the ordered Schur form of the balanced matrix D⁻¹AD
+//! ([`crate::linalg::balance`], D a diagonal of powers of two): its eigenvalues are accurate
+//! whatever the scaling of the plant's states, so which modes are kept near s = 0 / z = 1 does
+//! not depend on the units; the invariant subspace D·U_k is mapped back exactly before it is
+//! orthonormalized. Pole placement on the modal coordinates balances again ([`place`]).
 
 use super::check_stable_request;
 use crate::error::{Error, Result};
@@ -206,16 +212,18 @@ fn kalman(
 }
 
 /// Real orthonormal basis of the invariant subspace of `a` belonging to the selected
-/// eigenvalues, and its dimension.
+/// eigenvalues, and its dimension. The eigenvalues are those of the ordered Schur form of the
+/// balanced D⁻¹ a D = U T Uᴴ; the subspace is spanned by D U[:, ..k].
 fn invariant_basis(a: &DMatrix<f64>, dom: Domain, sel: &ModeSelection) -> Result<(DMatrix<f64>, usize)> {
     if sel.keep_near_steady_state.is_nan() || sel.keep_near_steady_state < 0.0 {
         return Err(Error::Invalid("keep_near_steady_state must be >= 0".into()));
     }
-    let (u, _t, k) = linalg::ordered_schur(a, |p| is_selected(p, dom, sel))?;
+    let bal = linalg::balance(a);
+    let (u, _t, k) = linalg::ordered_schur(&bal.a(a), |p| is_selected(p, dom, sel))?;
     if k == 0 {
         return Ok((DMatrix::zeros(a.nrows(), 0), 0));
     }
-    let cols = u.columns(0, k).into_owned();
+    let cols = bal.to_original(&u.columns(0, k).into_owned());
     Ok((linalg::real_basis(&cols, k), k))
 }
 
