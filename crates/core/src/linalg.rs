@@ -5,13 +5,14 @@
 //!
 //! **Balancing.** nalgebra's Schur decomposition does not balance, so the eigenvalues of a
 //! matrix whose states are scaled very differently (a plant in mm and km, A → T⁻¹AT with
-//! T = diag(10^±4)) come out with errors of order ε‖T⁻¹AT‖ instead of ε‖A‖: 2.5e-3 instead of
-//! 1e-15 on such a six-state plant. [`balance`] and [`balance_system`] compute a diagonal
-//! similarity D (entries exact powers of two, so applying it introduces no rounding) that
-//! makes the rows and columns of D⁻¹AD of comparable norm: the iteration of B. N. Parlett and
-//! C. Reinsch, "Balancing a matrix for calculation of eigenvalues and eigenvectors", *Numer.
-//! Math.* 13 (1969) 293–304 (EISPACK `balanc`, LAPACK `dgebal`'s scaling step), in the 2-norm
-//! and excluding the diagonal (which the similarity does not change). [`balance_system`]
+//! T = diag(10^±4)) come out with errors of order ε‖T⁻¹AT‖ instead of ε‖A‖ (up to 1e-1
+//! relative on random plants of up to 30 states scaled by 10^±4, against 1e-14 balanced; see
+//! tests/lti.rs). [`balance`] and [`balance_system`] compute a diagonal similarity D (entries
+//! exact powers of two, so applying it introduces no rounding) that makes the rows and columns
+//! of D⁻¹AD of comparable norm: the iteration of B. N. Parlett and C. Reinsch, "Balancing a
+//! matrix for calculation of eigenvalues and eigenvectors", *Numer. Math.* 13 (1969) 293–304
+//! (EISPACK `balanc`, LAPACK `dgebal`'s scaling step), in the 2-norm, excluding the diagonal
+//! (which the similarity does not change), with radix 16 (see [`balance_system`]). [`balance_system`]
 //! balances the whole system matrix [A B; C 0] by a state scaling only (A → D⁻¹AD,
 //! B → D⁻¹B, C → CD), in the spirit of SLICOT `TB01ID` / MATLAB `ssbal`. No permutations are
 //! used (LAPACK's first step isolates eigenvalues exposed by a triangular structure; they are
@@ -272,9 +273,9 @@ pub fn balance(a: &DMatrix<f64>) -> Balancing {
     balance_system(a, None, None)
 }
 
-/// Balancing of the system matrix [A B; C 0] by a state scaling (SLICOT `TB01ID` with
-/// `JOB = 'A'`, or `'B'` / `'C'` when only B or only C is given): D such that the states'
-/// columns of [A; C D] and rows of [D⁻¹A D, D⁻¹B] have comparable 2-norms (the diagonal of A
+/// Balancing of the system matrix [A B; C 0] by a state scaling (in the spirit of SLICOT
+/// `TB01ID`, which does this in the 1-norm; B or C may be left out): D such that each state's
+/// column of [D⁻¹AD; CD] and row of [D⁻¹AD, D⁻¹B] have comparable 2-norms (the diagonal of A
 /// excluded). Each step multiplies state i by the power of 16 nearest to √(‖row‖/‖column‖)
 /// (in the logarithm), clipped so that no entry leaves 2^±960, and is taken when it reduces
 /// ‖column‖² + ‖row‖² by more than 5%; sweeps stop when none is taken (at most 100). A state
@@ -325,7 +326,7 @@ pub fn balance_system(a: &DMatrix<f64>, b: Option<&DMatrix<f64>>, c: Option<&DMa
             let lo = ((-(BALANCE_EXP_MAX as f64) - col.min.log2()).max(row.max.log2() - BALANCE_EXP_MAX as f64) / q)
                 .ceil()
                 .max(-1000.0 / q);
-            if !(lo <= hi) {
+            if lo > hi {
                 continue;
             }
             let t = (ideal.clamp(lo, hi) * q) as i32;
@@ -364,7 +365,10 @@ struct Norm {
 impl Norm {
     fn of(v: impl Iterator<Item = f64> + Clone) -> Norm {
         let max = v.clone().fold(0.0f64, |m, x| m.max(x.abs()));
-        let min = v.clone().filter(|x| *x != 0.0).fold(f64::INFINITY, |m, x| m.min(x.abs()));
+        let min = v
+            .clone()
+            .filter(|x| *x != 0.0)
+            .fold(f64::INFINITY, |m, x| m.min(x.abs()));
         if max == 0.0 {
             return Norm { norm: 0.0, max, min };
         }
@@ -562,6 +566,78 @@ mod tests {
         }
         let ev = eigvals(&a).unwrap();
         assert_eq!(k, ev.iter().filter(|z| z.norm() > 1.0).count());
+    }
+
+    /// Row and column 2-norms of state i in [A B; C 0], the diagonal of A excluded.
+    fn row_col(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, i: usize) -> (f64, f64) {
+        let mut a0 = a.clone();
+        a0[(i, i)] = 0.0;
+        let row = (a0.row(i).norm_squared() + b.row(i).norm_squared()).sqrt();
+        let col = (a0.column(i).norm_squared() + c.column(i).norm_squared()).sqrt();
+        (row, col)
+    }
+
+    fn test_matrix(n: usize, m: usize, seed: u64) -> DMatrix<f64> {
+        // A deterministic, well-scaled pseudo-random matrix (entries in (−1, 1)).
+        DMatrix::from_fn(n, m, |i, j| {
+            (seed as f64 + 1.3 * i as f64 + 2.9 * j as f64 * (i as f64 + 0.7)).sin()
+        })
+    }
+
+    #[test]
+    fn balancing_undoes_a_power_of_two_scaling() {
+        let (n, r, m) = (7, 2, 3);
+        let (a, b, c) = (test_matrix(n, n, 1), test_matrix(n, r, 2), test_matrix(m, n, 3));
+        // A well-scaled system is left alone (row/column norms within the radix).
+        assert!(balance_system(&a, Some(&b), Some(&c)).is_identity());
+        assert!(balance(&a).is_identity());
+        // States scaled by 2^(−24 … 24): exact, so the scaled system is A in other units.
+        let k = [-24, 16, -8, 24, 0, 8, -16];
+        let s = Balancing { exponents: k.to_vec() };
+        let (a_s, b_s, c_s) = (s.a(&a), s.b(&b), s.c(&c));
+        let bal = balance_system(&a_s, Some(&b_s), Some(&c_s));
+        let (a_b, b_b, c_b) = (bal.a(&a_s), bal.b(&b_s), bal.c(&c_s));
+        for i in 0..n {
+            let (row, col) = row_col(&a_b, &b_b, &c_b, i);
+            assert!(
+                row <= 64.0 * col && col <= 64.0 * row,
+                "state {i}: row {row:.2e} col {col:.2e}"
+            );
+        }
+        // Exact powers of two: balancing and undoing it reproduces the matrices bit for bit.
+        let inv = Balancing {
+            exponents: bal.exponents.iter().map(|e| -e).collect(),
+        };
+        assert_eq!(inv.a(&a_b), a_s);
+        assert_eq!(inv.b(&b_b), b_s);
+        assert_eq!(inv.c(&c_b), c_s);
+        assert_eq!(bal.gain_to_original(&bal.c(&c_s)), c_s);
+        assert!(bal.scales().iter().all(|d| d.log2().fract() == 0.0));
+        assert!(max_abs(&a_b) < 1e-3 * max_abs(&a_s));
+    }
+
+    #[test]
+    fn balancing_degenerate_and_extreme_input() {
+        // Diagonal, zero, empty, non-finite: nothing to balance, no panic.
+        assert!(balance(&DMatrix::from_diagonal_element(3, 3, 2.0)).is_identity());
+        assert!(balance(&DMatrix::zeros(4, 4)).is_identity());
+        assert!(balance(&DMatrix::zeros(0, 0)).is_empty());
+        let mut nan = test_matrix(3, 3, 4);
+        nan[(1, 2)] = f64::NAN;
+        assert!(balance(&nan).is_identity());
+        // Entries from 1e−300 to 1e300: balanced without overflow or underflow to zero.
+        let a = DMatrix::from_row_slice(3, 3, &[1.0, 1e300, 0.0, 1e-300, 1.0, 1e300, 0.0, 1e-300, 1.0]);
+        let bal = balance(&a);
+        let a_b = bal.a(&a);
+        assert!(a_b.iter().all(|v| v.is_finite()), "{a_b}");
+        assert!(a.iter().zip(a_b.iter()).all(|(x, y)| (*x == 0.0) == (*y == 0.0)));
+        assert!(max_abs(&a_b) < 1e-100 * max_abs(&a), "{a_b}");
+        // The tridiagonal's couplings multiply to 1: it is similar to tridiag(1, 1, 1), with
+        // eigenvalues 1 − √2, 1, 1 + √2.
+        let r2 = std::f64::consts::SQRT_2;
+        let exact = [C64::new(1.0 - r2, 0.0), C64::new(1.0, 0.0), C64::new(1.0 + r2, 0.0)];
+        let ev = eigvals(&a).unwrap();
+        assert!(pole_distance(&ev, &exact) < 1e-13, "{ev:?}");
     }
 
     #[test]

@@ -471,3 +471,157 @@ fn iteration_options_are_honoured() {
         assert!(p.max_error < 1e-10);
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Balancing: placement on plants whose states are scaled by T = diag(10^kᵢ).
+
+/// The diagonal of T = diag(10^kᵢ), kᵢ evenly spread over [−k, k], in a random order.
+fn scaling(rng: &mut ChaCha8Rng, n: usize, k: f64) -> Vec<f64> {
+    let mut e: Vec<f64> = (0..n)
+        .map(|i| {
+            if n == 1 {
+                k
+            } else {
+                -k + 2.0 * k * i as f64 / (n - 1) as f64
+            }
+        })
+        .collect();
+    for i in (1..n).rev() {
+        e.swap(i, rng.random_range(0..=i));
+    }
+    e.iter().map(|&v| 10f64.powf(v)).collect()
+}
+
+/// (T⁻¹AT, T⁻¹B).
+fn scale_pair(a: &DMatrix<f64>, b: &DMatrix<f64>, t: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = a.nrows();
+    (
+        DMatrix::from_fn(n, n, |i, j| a[(i, j)] * t[j] / t[i]),
+        DMatrix::from_fn(n, b.ncols(), |i, j| b[(i, j)] / t[i]),
+    )
+}
+
+/// A gain F_s of the scaled pair as a gain of the unscaled one: A_s + B_s F_s = T⁻¹(A + B F)T
+/// with F = F_s T⁻¹.
+fn unscale_gain(f_s: &DMatrix<f64>, t: &[f64]) -> DMatrix<f64> {
+    DMatrix::from_fn(f_s.nrows(), f_s.ncols(), |i, j| f_s[(i, j)] / t[j])
+}
+
+/// Pole error of A + B F against the request, relative to max(1, |p|), from an eigenvalue
+/// computation on the well-scaled A + B F (independent of the solver's `achieved`).
+fn independent_error(a: &DMatrix<f64>, b: &DMatrix<f64>, f: &DMatrix<f64>, poles: &[C64]) -> f64 {
+    let scale = poles.iter().fold(1.0f64, |m, p| m.max(p.norm()));
+    pole_distance(&eigvals(&(a + b * f)).unwrap(), poles) / scale
+}
+
+/// Random pairs (seeded; n up to 30 with two or three inputs, up to 6 with one; pole sets from
+/// all real to mostly complex) in states scaled by 10^±4: placement on the scaled pair reaches
+/// the requested poles to 1e-8 (checked on A + B (F_s T⁻¹)), and with one input the gain is the
+/// unscaled one.
+#[test]
+fn placement_is_invariant_under_state_scaling() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let opts = PlaceOptions::default();
+    let (mut worst, mut worst_gain, mut count) = (0.0f64, 0.0f64, 0);
+    for n in [2usize, 3, 4, 6, 8, 12, 20, 30] {
+        for r in 1..=3usize.min(n) {
+            for trial in 0..3 {
+                let a = uniform(&mut rng, n, n) * (3.0 / n as f64).sqrt();
+                let b = uniform(&mut rng, n, r);
+                let poles = poles_in_disk(&mut rng, n, (trial + 1) * n / 8);
+                let t = scaling(&mut rng, n, 4.0);
+                if r == 1 && n > 6 {
+                    continue; // one input and many states: 1e-8 is out of reach even unscaled
+                }
+                let what = format!("n={n} r={r} trial={trial}");
+                let (a_s, b_s) = scale_pair(&a, &b, &t);
+                let p = place(&a, &b, &poles, &opts).unwrap_or_else(|e| panic!("{what}: {e}"));
+                let ps = place(&a_s, &b_s, &poles, &opts)
+                    .unwrap_or_else(|e| panic!("{what} scaled: {e} (unscaled error {:.1e})", p.max_error));
+                let f = unscale_gain(&ps.gain, &t);
+                let err = independent_error(&a, &b, &f, &poles);
+                let err0 = independent_error(&a, &b, &p.gain, &poles);
+                assert!(
+                    err < 1e-8,
+                    "{what}: scaled placement misses by {err:.2e} (unscaled {err0:.2e})"
+                );
+                assert!(ps.max_error < 1e-8, "{what}: reported error {:.2e}", ps.max_error);
+                worst = worst.max(err);
+                if r == 1 {
+                    let rel = (&f - &p.gain).norm() / p.gain.norm().max(1.0);
+                    assert!(rel < 1e-8, "{what}: |F_s T⁻¹ − F| / |F| = {rel:.2e}");
+                    worst_gain = worst_gain.max(rel);
+                }
+                count += 1;
+            }
+        }
+    }
+    println!(
+        "{count} scaled pairs: largest pole error {worst:.2e}, single-input gain difference \
+         {worst_gain:.2e}"
+    );
+}
+
+/// The "cannot move" decisions on uncontrollable (unobservable) modes are those of the unscaled
+/// pair: refused without the hidden modes among the requested poles, with the same mode
+/// named; placed with them.
+#[test]
+fn cannot_move_decisions_are_invariant_under_state_scaling() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let opts = PlaceOptions::default();
+    let a22 = DMatrix::from_row_slice(3, 3, &[0.7, 0.3, -0.1, 0.0, 0.2, 0.5, 0.0, -0.5, 0.2]);
+    let fixed = [C64::new(0.7, 0.0), C64::new(0.2, 0.5), C64::new(0.2, -0.5)];
+    for (n1, r) in [(5, 1), (5, 2), (5, 3), (12, 2), (20, 3)] {
+        let (a, b) = with_uncontrollable(&mut rng, n1, a22.clone(), r);
+        let n = a.nrows();
+        let t = scaling(&mut rng, n, 4.0);
+        let (a_s, b_s) = scale_pair(&a, &b, &t);
+        let what = format!("n={n} r={r}");
+        let mut poles: Vec<C64> = poles_in_disk(&mut rng, n1, n1 / 3).iter().map(|z| z * 0.8).collect();
+        poles.extend([C64::new(-0.6, 0.0), C64::new(-0.7, 0.0), C64::new(-0.8, 0.0)]);
+        let refused = |res: Result<Placement, Error>, kind: &str| match res {
+            Err(Error::CannotMove { kind: k, pole }) if k == kind => {
+                assert!(fixed.iter().any(|z| (z - pole).norm() < 1e-9), "{what}: mode {pole}")
+            }
+            other => panic!("{what}: expected CannotMove ({kind}), got {other:?}"),
+        };
+        refused(place(&a, &b, &poles, &opts), "uncontrollable");
+        refused(place(&a_s, &b_s, &poles, &opts), "uncontrollable");
+        refused(
+            place_observer(&a_s.transpose(), &b_s.transpose(), &poles, &opts),
+            "unobservable",
+        );
+        poles.truncate(n1);
+        poles.extend(fixed);
+        let ps = place(&a_s, &b_s, &poles, &opts).unwrap_or_else(|e| panic!("{what} scaled: {e}"));
+        let err = independent_error(&a, &b, &unscale_gain(&ps.gain, &t), &poles);
+        assert!(err < 1e-8, "{what}: error {err:.2e}");
+        // Observer of the dual scaled pair (A_sᵀ, B_sᵀ): A_sᵀ + L B_sᵀ = T(Aᵀ + T⁻¹L Bᵀ)T⁻¹.
+        let l = place_observer(&a_s.transpose(), &b_s.transpose(), &poles, &opts)
+            .unwrap_or_else(|e| panic!("{what} observer: {e}"));
+        let l_unscaled = DMatrix::from_fn(n, r, |i, j| l.gain[(i, j)] / t[i]);
+        let err = independent_error(&a.transpose(), &l_unscaled, &b.transpose(), &poles);
+        assert!(err < 1e-8, "{what}: observer error {err:.2e}");
+    }
+}
+
+/// Regression: a controllable mode of a plant scaled by logspace(−3, 3) was declared
+/// uncontrollable ("cannot move"); it is placed, to 1e-8.
+#[test]
+fn controllable_mode_of_a_scaled_plant_is_placed() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let opts = PlaceOptions::default();
+    let t: Vec<f64> = (0..6).map(|i| 10f64.powf(-3.0 + 1.2 * i as f64)).collect();
+    for r in [1, 2] {
+        for trial in 0..6 {
+            let a = uniform(&mut rng, 6, 6);
+            let b = uniform(&mut rng, 6, r);
+            let poles = poles_in_disk(&mut rng, 6, 2);
+            let (a_s, b_s) = scale_pair(&a, &b, &t);
+            let what = format!("r={r} trial={trial}");
+            let p = place(&a_s, &b_s, &poles, &opts).unwrap_or_else(|e| panic!("{what}: {e}"));
+            let err = independent_error(&a, &b, &unscale_gain(&p.gain, &t), &poles);
+            assert!(err < 1e-8, "{what}: error {err:.2e}");
+        }
+    }
+}
