@@ -318,9 +318,9 @@ impl StateSpace {
     }
 
     /// Frequency responses on a grid of ω (rad/s) from one complex Schur form of the balanced
-    /// A_b = S⁻¹AS = U T Uᴴ ([`balanced`](Self::balanced)): G = D + (C_b U)(zI − T)⁻¹(Uᴴ B_b), a triangular solve per point
-    /// (O(n² r) instead of the O(n³) factorization of [`eval`](Self::eval)). A point on a pole
-    /// gives an error there.
+    /// A_b = S⁻¹AS = U T Uᴴ ([`balanced`](Self::balanced)): G = D + (C_b U)(zI − T)⁻¹(Uᴴ B_b),
+    /// a triangular solve per point (O(n² r) instead of the O(n³) factorization of
+    /// [`eval`](Self::eval)). A point on a pole gives an error there.
     pub fn freqresp_grid(&self, omegas: &[f64]) -> Result<Vec<Result<DMatrix<C64>>>> {
         let d = linalg::to_complex(&self.d);
         let n = self.nstates();
@@ -547,12 +547,13 @@ impl StateSpace {
 
     /// Uncontrollable modes by the PBH test on the balanced realization (A_b, B_b) = (S⁻¹AS,
     /// S⁻¹B) ([`balanced`](Self::balanced)): the eigenvalues λ of A for which
-    /// σ_min([A_b − λI, B_b]) ≤ [`PBH_TOL`] · ‖[A_b, B_b]‖_F. σ_min([A_b − λI, B_b]) is the size of
-    /// the smallest perturbation of (A_b, B_b) that makes λ exactly uncontrollable, so the test
+    /// σ_min([A_b − λI, B_b]) ≤ [`PBH_TOL`] · ‖[A_b, B_b]‖_F. σ_min([A_b − λI, B_b]) is the size
+    /// of the smallest perturbation of (A_b, B_b) that makes λ exactly uncontrollable, so the test
     /// asks whether the mode is uncontrollable up to a relative perturbation of 1e-9 — far below
     /// the accuracy of any identified model, far above rounding (≈1e-16·n). Measuring it on the
     /// balanced system makes the decision independent of the units of the states (on the
-    /// unbalanced T⁻¹AT, T⁻¹B the relative σ_min of a controllable mode shrinks with cond(T)).
+    /// unbalanced T⁻¹AT, T⁻¹B the relative σ_min of a controllable mode shrinks with
+    /// cond(T)).
     pub fn uncontrollable_modes(&self) -> Result<Vec<C64>> {
         let (a, b, _) = self.balanced_parts();
         pbh(&a, &b)

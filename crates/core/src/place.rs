@@ -29,8 +29,8 @@
 //! No Rust crate does robust MIMO pole placement, hence this module.
 //!
 //! **Balancing.** The placement is computed on the balanced pair (A_b, B_b) = (D⁻¹AD, D⁻¹B),
-//! D a diagonal of powers of two from [`crate::linalg::balance_system`] (A's rows together with
-//! B's, A's columns; the scaling step of LAPACK `dgebal` / SLICOT `TB01ID` on [A B]), and the
+//! D a diagonal of powers of two from [`crate::linalg::balance_system`] (Parlett–Reinsch on
+//! A's columns against the rows of [A B], as SLICOT `TB01ID` balances a system), and the
 //! gain is transformed back exactly: eig(A_b + B_b F_b) = eig(A + B F) for F = F_b D⁻¹. The
 //! uncontrollable-mode test, the rank decisions on S_λ and the choice of X are therefore made in
 //! coordinates where the states have comparable scale, so a plant given in badly scaled states
@@ -46,9 +46,10 @@
 //! [`place_observer`] returns L with `eig(A + L C)` = the requested poles.
 //!
 //! **Uncontrollable modes.** An eigenvalue μ of A is uncontrollable when the smallest singular
-//! value of `[A_b − μI, B_b]` is at most `pbh_tol · ‖[A_b B_b]‖₂` (on the balanced pair) ([`PlaceOptions::pbh_tol`], 1e-9 by
-//! default: far above the ~1e-16 of an exactly uncontrollable mode in floating point, and small
-//! enough that only modes which would need gains of order 1e9 to move are refused). Such a mode
+//! value of `[A_b − μI, B_b]` is at most `pbh_tol · ‖[A_b B_b]‖₂` on the balanced pair
+//! ([`PlaceOptions::pbh_tol`], 1e-9 by default: far above the ~1e-16 of an exactly
+//! uncontrollable mode in floating point, and small enough that only modes which would need
+//! gains of order 1e9 to move are refused). Such a mode
 //! stays a closed-loop pole whatever F is, so it must be among the requested poles; a requested
 //! pole on it is recognized by the same tolerance (U₁ᵀ(A − λI) loses rank), which widens S_λ.
 
@@ -91,8 +92,9 @@ pub struct Placement {
     pub max_error: f64,
     /// 2-norm condition number of the closed-loop eigenvector matrix X of A + B F in the given
     /// coordinates (unit columns; scipy's measure): the robustness measure (the placed poles
-    /// move by at most about cond(X)·‖ΔA‖). X is optimized on the balanced pair, so for a badly
-    /// scaled plant this is at most cond(D) times the balanced X's condition number.
+    /// move by at most about cond(X)·‖ΔA‖). X is optimized on the balanced pair and reported as
+    /// D X_b with unit columns, so for a badly scaled plant this number reflects the scaling
+    /// too (it is not invariant; the placement itself is).
     pub eigvec_cond: f64,
     /// Number of sweeps performed (0 when X is determined without iterating).
     pub iterations: usize,

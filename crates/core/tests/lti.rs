@@ -659,3 +659,28 @@ fn existence_on_a_scaled_plant() {
     }
     report("existence");
 }
+
+/// Frequency responses (from the balanced Schur form) and DC gains of plants in states scaled
+/// by 10^±4 equal the unscaled plant's: the transfer function does not depend on the state
+/// basis, and the balanced computation keeps it accurate to 1e-10 relative.
+#[test]
+fn frequency_response_and_dc_gain_are_invariant_under_state_scaling() {
+    let mut rng = common::rng(53);
+    let omegas = [0.01, 0.3, 1.0, 4.0, 30.0];
+    for dom in [Domain::Discrete(0.05), Domain::Continuous] {
+        for (n, ni, no) in [(3, 1, 1), (8, 2, 2), (20, 2, 3), (30, 1, 2)] {
+            let g = common::plant(&mut rng, n, ni, no, dom, true);
+            let s = rescaled(&g, &spread_exponents(&mut rng, n, 4.0));
+            let what = format!("{dom:?} n={n}");
+            let (fg, fs) = (g.freqresp_grid(&omegas).unwrap(), s.freqresp_grid(&omegas).unwrap());
+            for (x, y) in fg.into_iter().zip(fs) {
+                let (x, y) = (x.unwrap(), y.unwrap());
+                record("freqresp_grid, scaled", &what, crel(&y, &x), TOL);
+            }
+            if let Ok(k) = g.dc_gain() {
+                record("dc_gain, scaled", &what, rel(&s.dc_gain().unwrap(), &k), TOL);
+            }
+        }
+    }
+    report("freqresp scaling");
+}

@@ -279,3 +279,88 @@ fn damped_targets(poles: &[C64], dom: Domain, zeta: f64, max_mult: usize) -> Vec
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linalg::{eigvals, pole_distance};
+
+    /// A discrete plant with a slow mode at z = 0.995 (kept by the default selection), a
+    /// lightly damped pair and other modes, hidden by a dense similarity; and the same plant in
+    /// states scaled by T = diag(10^kᵢ), kᵢ spread over [−4, 4].
+    fn plants() -> (StateSpace, StateSpace) {
+        let mut a0 = DMatrix::zeros(7, 7);
+        a0[(0, 0)] = 0.995;
+        for (k, (re, im)) in [(1, (0.9, 0.3)), (3, (0.2, 0.7))] {
+            a0[(k, k)] = re;
+            a0[(k + 1, k + 1)] = re;
+            a0[(k, k + 1)] = im;
+            a0[(k + 1, k)] = -im;
+        }
+        a0[(5, 5)] = 0.5;
+        a0[(6, 6)] = -0.4;
+        let q = DMatrix::identity(7, 7) + DMatrix::from_fn(7, 7, |i, j| 0.3 * ((1 + i + 3 * j) as f64).sin());
+        let a = &q * a0 * q.clone().try_inverse().unwrap();
+        let b = DMatrix::from_fn(7, 2, |i, j| ((2 * i + 5 * j) as f64).cos());
+        let c = DMatrix::from_fn(2, 7, |i, j| ((3 * i + j) as f64 + 0.5).sin());
+        let g = StateSpace::discrete(a, b, c, DMatrix::zeros(2, 2), 0.01).unwrap();
+        let k = [-4.0, 2.0, 4.0 / 3.0, -2.0, 4.0, -4.0 / 3.0, 0.0];
+        let t: Vec<f64> = k.iter().map(|&e| 10f64.powf(e)).collect();
+        let s = StateSpace::discrete(
+            DMatrix::from_fn(7, 7, |i, j| g.a()[(i, j)] * t[j] / t[i]),
+            DMatrix::from_fn(7, 2, |i, j| g.b()[(i, j)] / t[i]),
+            DMatrix::from_fn(2, 7, |i, j| g.c()[(i, j)] * t[j]),
+            DMatrix::zeros(2, 2),
+            0.01,
+        )
+        .unwrap();
+        (g, s)
+    }
+
+    /// Modal designs select the same modes on the scaled plant and give the same closed-loop
+    /// poles (the damped targets are determined by the selected eigenvalues); the slow mode
+    /// stays where it is.
+    #[test]
+    fn modal_gains_are_invariant_under_state_scaling() {
+        let (g, s) = plants();
+        let spec = ModalSpec {
+            select: ModeSelection::default(),
+            target: ModalTarget::Damping(0.7),
+        };
+        let f = state_feedback(&g, &StateFeedbackChoice::Modal(spec.clone())).unwrap();
+        let fs = state_feedback(&s, &StateFeedbackChoice::Modal(spec.clone())).unwrap();
+        let l = observer(&g, &ObserverChoice::Modal(spec.clone())).unwrap();
+        let ls = observer(&s, &ObserverChoice::Modal(spec)).unwrap();
+        for (what, p, ps) in [
+            (
+                "A + BF",
+                eigvals(&(g.a() + g.b() * &f)),
+                eigvals(&(s.a() + s.b() * &fs)),
+            ),
+            (
+                "A + LC",
+                eigvals(&(g.a() + &l * g.c())),
+                eigvals(&(s.a() + &ls * s.c())),
+            ),
+        ] {
+            let (p, ps) = (p.unwrap(), ps.unwrap());
+            let e = pole_distance(&p, &ps);
+            assert!(
+                e < 1e-8,
+                "{what}: scaled closed loop differs by {e:.2e}: {p:?} vs {ps:?}"
+            );
+            for q in [&p, &ps] {
+                assert!(
+                    q.iter().any(|z| (z - C64::new(0.995, 0.0)).norm() < 1e-9),
+                    "{what}: {q:?}"
+                );
+                assert!(q.iter().all(|z| z.norm() < 1.0), "{what}: {q:?}");
+            }
+            // The lightly damped pair 0.9 ± 0.3i (ζ ≈ 0.01) was moved.
+            assert!(
+                ps.iter().all(|z| (z - C64::new(0.9, 0.3)).norm() > 1e-3),
+                "{what}: {ps:?}"
+            );
+        }
+    }
+}
