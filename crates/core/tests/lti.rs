@@ -651,7 +651,6 @@ fn existence_quantities_on_a_scaled_plant() {
 /// takes the reciprocal condition of I − A on the matrix as given, which the scaling drives
 /// below `RCOND_MIN`; it passes once that line uses `plant.balanced().a()`.
 #[test]
-#[ignore = "needs washout::existence to take rcond(I - A) on plant.balanced() (washout/mod.rs)"]
 fn existence_on_a_scaled_plant() {
     for (name, _, s, d) in existence_cases() {
         let ds = washout_core::washout::existence(&s).unwrap_or_else(|err| panic!("{name}: {err}"));

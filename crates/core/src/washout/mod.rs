@@ -58,34 +58,31 @@ fn well_posed(m: &DMatrix<f64>, scale: f64, what: &'static str) -> Result<()> {
     Ok(())
 }
 
-/// [`well_posed`] for a matrix R = Σ terms acting on the plant's states, in the coordinates
-/// that balance R (a diagonal similarity by powers of two, Parlett–Reinsch): σ_min(R) and the
-/// norms of its terms are not invariant under a scaling of the states, the decision is.
-fn well_posed_states(terms: &[&DMatrix<f64>], what: &'static str) -> Result<()> {
-    let mut r = terms
+/// [`well_posed`] for a matrix R = Σ terms acting on the plant's states, in the plant's
+/// balanced coordinates (`bal` from [`linalg::balance_system`] of (A, B, C), a diagonal
+/// similarity by powers of two): σ_min(R) and the norms of its terms are not invariant under a
+/// scaling of the states, the decision then is (up to the balancing's factor-16 granularity).
+fn well_posed_states(bal: &linalg::Balancing, terms: &[&DMatrix<f64>], what: &'static str) -> Result<()> {
+    let r = terms
         .iter()
         .fold(DMatrix::zeros(terms[0].nrows(), terms[0].ncols()), |acc, t| acc + *t);
-    if r.is_empty() || !r.iter().all(|v| v.is_finite()) {
-        return well_posed(&r, 1.0, what);
-    }
-    let d = nalgebra::linalg::balancing::balance_parlett_reinsch(&mut r);
-    let scaled = |t: &DMatrix<f64>| DMatrix::from_fn(t.nrows(), t.ncols(), |i, j| t[(i, j)] * d[j] / d[i]);
-    let scale: f64 = terms.iter().map(|t| norm2(&scaled(t))).sum();
-    well_posed(&r, scale, what)
+    let scale: f64 = terms.iter().map(|t| norm2(&bal.a(t))).sum();
+    well_posed(&bal.a(&r), scale, what)
 }
 
-/// Solves `m x = b` for a matrix `m` acting on the plant's states in the coordinates that
-/// balance it (x = D y, (D⁻¹ m D) y = D⁻¹ b, D by powers of two): the conditioning check of
-/// [`linalg::solve`] then sees the matrix as it is, not as the units of the states make it.
-fn solve_states(m: &DMatrix<f64>, b: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>> {
-    if m.is_empty() || !m.iter().all(|v| v.is_finite()) || m.nrows() != b.nrows() {
+/// Solves `m x = b` for a matrix `m` acting on the plant's states in the plant's balanced
+/// coordinates (x = D y, (D⁻¹ m D) y = D⁻¹ b): the conditioning check of [`linalg::solve`] then
+/// sees the matrix as it is, not as the units of the states make it.
+fn solve_states(bal: &linalg::Balancing, m: &DMatrix<f64>, b: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>> {
+    if m.nrows() != b.nrows() || bal.len() != m.nrows() {
         return linalg::solve(m, b, what);
     }
-    let mut mb = m.clone();
-    let d = nalgebra::linalg::balancing::balance_parlett_reinsch(&mut mb);
-    let bb = DMatrix::from_fn(b.nrows(), b.ncols(), |i, j| b[(i, j)] / d[i]);
-    let y = linalg::solve(&mb, &bb, what)?;
-    Ok(DMatrix::from_fn(y.nrows(), y.ncols(), |i, j| y[(i, j)] * d[i]))
+    Ok(bal.to_original(&linalg::solve(&bal.a(m), &bal.b(b), what)?))
+}
+
+/// The balancing of the plant (A, B, C) that the design's solves and checks work in.
+fn plant_balancing(plant: &StateSpace) -> linalg::Balancing {
+    linalg::balance_system(plant.a(), Some(plant.b()), Some(plant.c()))
 }
 
 /// Spectral norm (0 for an empty matrix).
@@ -257,7 +254,7 @@ pub fn q_matrix(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Resul
         Domain::Continuous => "A",
         Domain::Discrete(_) => "I - A",
     };
-    let x = solve_states(&steady_state_matrix(plant.a(), dom), l, what)?;
+    let x = solve_states(&plant_balancing(plant), &steady_state_matrix(plant.a(), dom), l, what)?;
     let q = match dom {
         Domain::Continuous => -(f * x),
         Domain::Discrete(_) => f * x,
@@ -285,14 +282,15 @@ pub fn from_gains(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Res
     let n = plant.nstates();
     let id = DMatrix::<f64>::identity(n, n);
     let ldf = l * d * f;
+    let bal = plant_balancing(plant);
     match plant.domain() {
         Domain::Discrete(_) => {
             let r = &id - a + &ldf;
-            well_posed_states(&[&(&id - a), &ldf], "R = I - A + LDF")?;
+            well_posed_states(&bal, &[&(&id - a), &ldf], "R = I - A + LDF")?;
             let p = &id - a - b * f; // I − A − BF
             let o = &id - a - l * c; // I − A − LC
-            let ri_o = solve_states(&r, &o, "R = I - A + LDF")?;
-            let ri_l = solve_states(&r, l, "R = I - A + LDF")?;
+            let ri_o = solve_states(&bal, &r, &o, "R = I - A + LDF")?;
+            let ri_l = solve_states(&bal, &r, l, "R = I - A + LDF")?;
             let ah = &id - &p * &ri_o;
             let bh = -(&p * &ri_l);
             let ch = f * &ri_o;
@@ -301,11 +299,11 @@ pub fn from_gains(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Res
         }
         Domain::Continuous => {
             let r4 = a - &ldf;
-            well_posed_states(&[a, &(-&ldf)], "R4 = A - LDF")?;
+            well_posed_states(&bal, &[a, &(-&ldf)], "R4 = A - LDF")?;
             let p = a + b * f;
             let o = a + l * c;
-            let ri_o = solve_states(&r4, &o, "R4 = A - LDF")?;
-            let ri_l = solve_states(&r4, l, "R4 = A - LDF")?;
+            let ri_o = solve_states(&bal, &r4, &o, "R4 = A - LDF")?;
+            let ri_l = solve_states(&bal, &r4, l, "R4 = A - LDF")?;
             let ah = &p * &ri_o;
             let bh = -(&p * &ri_l);
             let ch = f * &ri_o;
