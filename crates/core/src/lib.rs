@@ -32,6 +32,7 @@ pub mod lti;
 pub mod mateqn;
 mod optim;
 pub mod place;
+pub mod qz;
 pub mod runtime;
 pub mod washout;
 

@@ -3,25 +3,53 @@
 //!
 //! No Rust crate solves these equations in a way we could trust (checked inputs, a stabilizing
 //! solution or a typed refusal, a reported residual), so they are written here on nalgebra's
-//! complex Schur form and the ordered Schur form of [`crate::linalg::ordered_schur`].
+//! complex Schur form ([`crate::linalg::ordered_schur`]) and faer's complex QZ with our own
+//! reordering ([`crate::qz`]).
 //!
 //! ## Methods
 //! * [`lyap`], [`dlyap`]: Bartels–Stewart. `A = U T Uᴴ` (complex Schur); the transformed
 //!   equation in `Y = Uᴴ X U` is triangular and is solved column by column, last column first;
 //!   `X = Re(U Y Uᴴ)`, symmetrized when Q is symmetric. The equation is singular when two
 //!   eigenvalues of A satisfy `λi + λj = 0` (resp. `λi λj = 1`); that is refused with the pair.
-//! * [`care`]: Laub's Schur method. The stable invariant subspace `[U11; U21]` of the Hamiltonian
-//!   `H = [A − B R⁻¹Sᵀ, −B R⁻¹Bᵀ; −(Q − S R⁻¹Sᵀ), −(A − B R⁻¹Sᵀ)ᵀ]` (ordered complex Schur form)
-//!   gives `X = U21 U11⁻¹`, followed by Newton–Kleinman steps in correction form
-//!   (`A_Kᵀ Δ + Δ A_K + Res(X) = 0`, solved with [`lyap`]) while the residual decreases.
-//! * [`dare`]: the symplectic pencil `L − λM`, `L = [Ā, 0; −Q̄, I]`, `M = [I, G; 0, Āᵀ]`
-//!   (`Ā = A − B R⁻¹Sᵀ`, `Q̄ = Q − S R⁻¹Sᵀ`, `G = B R⁻¹Bᵀ`) is turned into the matrix
-//!   `(L + M)⁻¹(L − M)` by the Cayley transform `μ = (λ − 1)/(λ + 1)`, which maps the unit disc
-//!   onto the left half-plane. It needs no inverse of A, so singular A (poles at z = 0, which
-//!   become μ = −1, and their partners at ∞, which become μ = 1) is fine; `L + M` is singular only
-//!   when z = −1 is an eigenvalue of the pencil, and then no stabilizing solution exists. The
-//!   stable invariant subspace gives X as for the CARE, followed by Newton–Hewer steps
-//!   (`A_Kᵀ Δ A_K − Δ + Res(X) = 0`, solved with [`dlyap`]) while the residual decreases.
+//! * [`care`], [`dare`]: the extended-pencil method of SLICOT `SB02OD` (Van Dooren, "A
+//!   generalized eigenvalue approach for solving Riccati equations", SIAM J. Sci. Stat. Comput.
+//!   1981; also scipy's `solve_continuous_are` / `solve_discrete_are`). Neither R⁻¹ nor the
+//!   inverse of any pencil block is formed, so singular A (discrete poles at z = 0, pencil
+//!   eigenvalues 0 and ∞), cheap control (tiny R) and tiny measurement noise are fine:
+//!   1. the (2n+m)-pencil `H − λJ` in (x, μ, u): continuous
+//!      `H = [A 0 B; −Q −Aᵀ −S; Sᵀ Bᵀ R]`, `J = diag(I, I, 0)`; discrete
+//!      `H = [A 0 B; −Q I −S; Sᵀ 0 R]`, `J = [I 0 0; 0 Aᵀ 0; 0 −Bᵀ 0]`;
+//!   2. **scaling**: a diagonal similarity `D⁻¹(H, J)D`, `D = diag(Dx, Dx⁻¹, Du)` of powers of
+//!      2: Osborne balancing of `|H| + |J|` (diagonal removed) forced into that symplectic form
+//!      (Benner 2001, as scipy's `balanced=True`). It is the change of coordinates `x = Dx x'`,
+//!      `u = Du u'`, which undoes a bad scaling of the states (e.g. mixed units). No scalar
+//!      norm scaling of Q, R is applied (SB02OD's `SCAL = 'G'`): it would change X by a
+//!      factor only and is not needed by the QZ, which is backward stable on the whole pencil;
+//!   3. **compression** to 2n×2n by the orthogonal factor of a QR factorization of the last m
+//!      columns `[B; −S; R]`: the rows of `Qᵀ(H, J)` orthogonal to them, columns (x, μ);
+//!   4. complex **QZ** of the 2n×2n pencil and **reordering** of the stable eigenvalues
+//!      (`|λ| < 1`, resp. `Re λ < 0`) to the leading block; `[U11; U21]` = the leading n
+//!      columns of Z, `X' = U21 U11⁻¹` (a linear solve with U11ᵀ), real part, symmetrized;
+//!   5. Newton refinement in the balanced coordinates while the residual decreases
+//!      (Kleinman `A_Kᵀ Δ + Δ A_K + Res(X) = 0` with [`lyap`], resp. Hewer
+//!      `A_Kᵀ Δ A_K − Δ + Res(X) = 0` with [`dlyap`]); then `X = Dx⁻¹ X' Dx⁻¹`, and the gain and
+//!      residual are computed from X in the original coordinates.
+//!
+//! ## When there is no stabilizing solution
+//! Decided from the generalized eigenvalues `λ = α/β` that the QZ found, not from condition
+//! numbers of intermediate matrices: an eigenvalue is on the unit circle (imaginary axis) when
+//! its scale-free distance `||α| − |β|| / √(2(|α|² + |β|²))` (resp. `|Re(α β̄)| / (|α|² + |β|²)`)
+//! is at most `10 · 2n · ε · κ · ‖(S, T)‖_F`, the first-order bound on how far rounding in the
+//! QZ can move it (κ its chordal condition number, [`crate::qz::GeneralizedSchur::condition`]).
+//! A simple eigenvalue near the boundary (a stable uncontrollable mode at −0.99999999, say) is
+//! accepted; a mode on the boundary that is unweighted or uncontrollable is refused, named, with
+//! its distance. (A controllable but unweighted mode on the boundary is a 2×2 Jordan block of the
+//! pencil: rounding splits it by √ε, and its κ ~ 1/√ε is what the rule sees.) Infinite
+//! eigenvalues (β = 0) are outside the unit circle, and in continuous time mean R is numerically
+//! singular. Then exactly n eigenvalues must be stable, and U11 must be invertible: a stable
+//! deflating subspace that is not a graph (`σ_min(U11) ≤ 10 · 2n · ε · σ_max(U11)`) means an
+//! unstable uncontrollable (undetectable) mode, refused with the singular values. Finally
+//! [`RiccatiSolution::stabilizing`] is checked on the computed closed loop.
 //!
 //! ## Conventions
 //! * Equations: `A X + X Aᵀ + Q = 0` (continuous Lyapunov; python-control `lyap(A, Q)`, scipy
@@ -35,7 +63,10 @@
 //!   missing cross term S means zero.
 
 use crate::error::{Error, Result};
-use crate::linalg::{check_finite, eigvals, ordered_schur, rcond, solve, to_complex, C64, RCOND_MIN};
+use crate::linalg::{
+    check_finite, eigvals, ordered_schur, rcond, singular_values_c, solve, to_complex, C64, RCOND_MIN,
+};
+use crate::qz;
 use nalgebra::{DMatrix, DVector};
 
 /// Allowed asymmetry `‖M − Mᵀ‖_F / ‖M‖_F` of matrices that must be symmetric.
@@ -43,9 +74,11 @@ const SYM_TOL: f64 = 1e-10;
 /// A Lyapunov equation is refused when `|λi + λj|` (resp. `|λi λj − 1|`) is below this times
 /// `‖A‖_F` (resp. `max(1, ‖A‖_F²)`).
 const LYAP_TOL: f64 = 1e-13;
-/// A Hamiltonian (Cayley-transformed symplectic) eigenvalue with `|Re μ| ≤ AXIS_TOL · ‖H‖_F`
-/// counts as lying on the imaginary axis (unit circle): no stabilizing solution.
-const AXIS_TOL: f64 = 1e-10;
+/// A pencil eigenvalue counts as lying on the stability boundary when its relative distance to it
+/// is at most `BOUNDARY_TOL · 2n · ε · κ · ‖(S, T)‖_F` (see [`check_boundary`]).
+const BOUNDARY_TOL: f64 = 10.0;
+/// The stable deflating subspace is not a graph when `σ_min(U11) ≤ GRAPH_TOL · 2n · ε · σ_max(U11)`.
+const GRAPH_TOL: f64 = 10.0;
 /// At most this many Newton refinement steps.
 const MAX_NEWTON: usize = 10;
 
@@ -65,8 +98,15 @@ pub struct RiccatiSolution {
     /// `care`/`dare` already refuse problems whose structure shows that no stabilizing solution
     /// exists; `false` flags a numerically marginal problem. The LQR / Kalman wrappers refuse it.
     pub stabilizing: bool,
-    /// Eigenvalues of `A − B K`, sorted by real then imaginary part.
+    /// Eigenvalues of `A − B K` (computed on the balanced closed loop).
     pub closed_loop_poles: Vec<C64>,
+    /// Generalized eigenvalues `(α, β)`, `λ = α/β`, of the balanced, compressed 2n×2n pencil,
+    /// as the QZ iteration found them (before reordering).
+    pub pencil_eigenvalues: Vec<(C64, C64)>,
+    /// The smallest ratio of an eigenvalue's distance to the stability boundary to the rounding
+    /// tolerance of the decision rule (> 1 for every accepted problem; ∞ when no eigenvalue is
+    /// within 1e-3 of the boundary).
+    pub boundary_margin: f64,
 }
 
 /// A linear-quadratic regulator in our sign convention.
@@ -334,17 +374,13 @@ fn stabilizing(sol: RiccatiSolution, what: &str, discrete: bool) -> Result<Ricca
     )))
 }
 
-/// Checked, symmetrized data of a Riccati equation, with the cross-term reductions
-/// `Ā = A − B R⁻¹Sᵀ`, `Q̄ = Q − S R⁻¹Sᵀ`, `G = B R⁻¹Bᵀ`.
+/// Checked, symmetrized data of a Riccati equation (no inverse of R is formed).
 struct Problem {
     a: DMatrix<f64>,
     b: DMatrix<f64>,
     q: DMatrix<f64>,
     r: DMatrix<f64>,
     s: DMatrix<f64>,
-    abar: DMatrix<f64>,
-    qbar: DMatrix<f64>,
-    g: DMatrix<f64>,
     r_name: &'static str,
 }
 
@@ -387,12 +423,7 @@ impl Problem {
         }
         let r = sym(r);
         check_pd(&r, names[3])?;
-        let rinv_st = solve(&r, &s.transpose(), names[3])?;
-        let rinv_bt = solve(&r, &b.transpose(), names[3])?;
         Ok(Problem {
-            abar: a - b * &rinv_st,
-            qbar: sym(&(q - s * &rinv_st)),
-            g: sym(&(b * rinv_bt)),
             a: a.clone(),
             b: b.clone(),
             q: sym(q),
@@ -402,6 +433,21 @@ impl Problem {
         })
     }
 
+    /// The same equation in the coordinates `x = Dx x'`, `u = Du u'`: `A' = Dx⁻¹ A Dx`,
+    /// `B' = Dx⁻¹ B Du`, `Q' = Dx Q Dx`, `R' = Du R Du`, `S' = Dx S Du`; its solution is
+    /// `X' = Dx X Dx` and its gain `K' = Du⁻¹ K Dx`.
+    fn scaled(&self, dx: &[f64], du: &[f64]) -> Problem {
+        let (n, m) = self.b.shape();
+        Problem {
+            a: DMatrix::from_fn(n, n, |i, j| self.a[(i, j)] * dx[j] / dx[i]),
+            b: DMatrix::from_fn(n, m, |i, j| self.b[(i, j)] * du[j] / dx[i]),
+            q: DMatrix::from_fn(n, n, |i, j| self.q[(i, j)] * dx[i] * dx[j]),
+            r: DMatrix::from_fn(m, m, |i, j| self.r[(i, j)] * du[i] * du[j]),
+            s: DMatrix::from_fn(n, m, |i, j| self.s[(i, j)] * dx[i] * du[j]),
+            r_name: self.r_name,
+        }
+    }
+
     /// Residual, relative residual and gain K at X (continuous or discrete equation).
     fn residual(&self, x: &DMatrix<f64>, discrete: bool) -> Result<(DMatrix<f64>, f64, DMatrix<f64>)> {
         let (a, b, q, s) = (&self.a, &self.b, &self.q, &self.s);
@@ -409,8 +455,16 @@ impl Problem {
             let xa = x * a;
             let m = b.transpose() * &xa + s.transpose(); // BᵀXA + Sᵀ
             let rr = sym(&(&self.r + b.transpose() * x * b));
-            check_pd(&rr, &format!("{} + BᵀXB", self.r_name))?;
-            let k = solve(&rr, &m, "R + BᵀXB")?;
+            let k = match rr.clone().cholesky() {
+                Some(ch) if m.nrows() > 0 => ch.solve(&m),
+                Some(_) => m.clone(),
+                None => {
+                    return Err(Error::Singular {
+                        what: format!("{} + BᵀXB (must be positive definite)", self.r_name),
+                        rcond: rcond(&rr),
+                    })
+                }
+            };
             let atxa = a.transpose() * &xa;
             let term = m.transpose() * &k;
             let scale = atxa.norm() + x.norm() + term.norm() + q.norm();
@@ -427,45 +481,165 @@ impl Problem {
         let rel = if scale > 0.0 { res.norm() / scale } else { res.norm() };
         Ok((res, rel, k))
     }
+
+    /// The extended (2n+m)-pencil `H − λJ` with R, S and B in it (rows/columns x, μ, u):
+    /// continuous `H = [A 0 B; −Q −Aᵀ −S; Sᵀ Bᵀ R]`, `J = diag(I, I, 0)`;
+    /// discrete `H = [A 0 B; −Q I −S; Sᵀ 0 R]`, `J = [I 0 0; 0 Aᵀ 0; 0 −Bᵀ 0]`.
+    fn extended_pencil(&self, discrete: bool) -> (DMatrix<f64>, DMatrix<f64>) {
+        let (n, m) = self.b.shape();
+        let k = 2 * n + m;
+        let mut h = DMatrix::zeros(k, k);
+        let mut j = DMatrix::zeros(k, k);
+        let eye = DMatrix::<f64>::identity(n, n);
+        h.view_mut((0, 0), (n, n)).copy_from(&self.a);
+        h.view_mut((0, 2 * n), (n, m)).copy_from(&self.b);
+        h.view_mut((n, 0), (n, n)).copy_from(&-&self.q);
+        h.view_mut((n, 2 * n), (n, m)).copy_from(&-&self.s);
+        h.view_mut((2 * n, 0), (m, n)).copy_from(&self.s.transpose());
+        h.view_mut((2 * n, 2 * n), (m, m)).copy_from(&self.r);
+        j.view_mut((0, 0), (n, n)).copy_from(&eye);
+        if discrete {
+            h.view_mut((n, n), (n, n)).copy_from(&eye);
+            j.view_mut((n, n), (n, n)).copy_from(&self.a.transpose());
+            j.view_mut((2 * n, n), (m, n)).copy_from(&-self.b.transpose());
+        } else {
+            h.view_mut((n, n), (n, n)).copy_from(&-self.a.transpose());
+            h.view_mut((2 * n, n), (m, n)).copy_from(&self.b.transpose());
+            j.view_mut((n, n), (n, n)).copy_from(&eye);
+        }
+        (h, j)
+    }
+}
+
+/// Diagonal scaling `d` (powers of 2) that balances the off-diagonal 1-norms of the rows and
+/// columns of `D⁻¹ M D` (Osborne's iteration, as in Parlett & Reinsch / LAPACK `xGEBAL`
+/// without permutation; written here).
+fn osborne(m: &DMatrix<f64>) -> Vec<f64> {
+    let k = m.nrows();
+    let mut mm = m.clone();
+    mm.fill_diagonal(0.0);
+    let mut d = vec![1.0f64; k];
+    for _ in 0..100 {
+        let mut changed = false;
+        for i in 0..k {
+            let c: f64 = mm.column(i).iter().sum();
+            let r: f64 = mm.row(i).iter().sum();
+            if c == 0.0 || r == 0.0 || !(c.is_finite() && r.is_finite()) {
+                continue;
+            }
+            let e = (0.5 * (r / c).log2()).round();
+            if e == 0.0 {
+                continue;
+            }
+            let f = e.exp2();
+            if c * f + r / f < 0.95 * (c + r) {
+                d[i] *= f;
+                mm.column_mut(i).scale_mut(f);
+                mm.row_mut(i).scale_mut(1.0 / f);
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    d
+}
+
+/// Symplectic-structure-preserving balancing of the extended pencil (after Benner,
+/// "Symplectic balancing of Hamiltonian matrices", SIAM J. Sci. Comput. 2001, and scipy's
+/// `solve_*_are(balanced=True)`): Osborne's balancing of `|H| + |J|` (diagonal removed), then
+/// forced into the form `D = diag(Dx, Dx⁻¹, Du)` by taking `Dx = 2^round((log₂ d_x − log₂ d_μ)/2)`.
+/// Returns `(Dx, Du)`.
+fn balancing(h: &DMatrix<f64>, j: &DMatrix<f64>, n: usize) -> (Vec<f64>, Vec<f64>) {
+    let d = osborne(&(h.abs() + j.abs()));
+    let dx = (0..n)
+        .map(|i| (0.5 * (d[i].log2() - d[n + i].log2())).round().exp2())
+        .collect();
+    (dx, d[2 * n..].to_vec())
 }
 
 fn riccati(p: &Problem, discrete: bool) -> Result<RiccatiSolution> {
-    let n = p.a.nrows();
-    let eye = DMatrix::<f64>::identity(n, n);
-    let mut h = DMatrix::zeros(2 * n, 2 * n);
-    let x0 = if discrete {
-        // Cayley transform of the symplectic pencil: (L + M)⁻¹ (L − M).
-        let mut h2 = DMatrix::zeros(2 * n, 2 * n);
-        h.view_mut((0, 0), (n, n)).copy_from(&(&p.abar + &eye));
-        h.view_mut((0, n), (n, n)).copy_from(&p.g);
-        h.view_mut((n, 0), (n, n)).copy_from(&-&p.qbar);
-        h.view_mut((n, n), (n, n)).copy_from(&(p.abar.transpose() + &eye));
-        h2.view_mut((0, 0), (n, n)).copy_from(&(&p.abar - &eye));
-        h2.view_mut((0, n), (n, n)).copy_from(&-&p.g);
-        h2.view_mut((n, 0), (n, n)).copy_from(&-&p.qbar);
-        h2.view_mut((n, n), (n, n)).copy_from(&(&eye - p.abar.transpose()));
-        let hc = solve(&h, &h2, "L + M").map_err(|e| match e {
-            Error::Singular { rcond, .. } => Error::NotStabilizing(format!(
-                "the symplectic pencil has an eigenvalue at (or very near) z = −1 (rcond of L + M {rcond:.1e})"
-            )),
-            e => e,
-        })?;
-        stable_graph(&hc, n, true)?
+    let (n, m) = p.b.shape();
+    if n == 0 {
+        return Ok(RiccatiSolution {
+            x: DMatrix::zeros(0, 0),
+            gain: DMatrix::zeros(m, 0),
+            residual_norm: 0.0,
+            stabilizing: true,
+            closed_loop_poles: Vec::new(),
+            pencil_eigenvalues: Vec::new(),
+            boundary_margin: f64::INFINITY,
+        });
+    }
+    let (h, j) = p.extended_pencil(discrete);
+    let (dx, du) = balancing(&h, &j, n);
+    let ps = p.scaled(&dx, &du);
+    // D⁻¹ (H, J) D with D = diag(Dx, Dx⁻¹, Du).
+    let dfull: Vec<f64> = dx
+        .iter()
+        .copied()
+        .chain(dx.iter().map(|v| 1.0 / v))
+        .chain(du.iter().copied())
+        .collect();
+    let k = 2 * n + m;
+    let hs = DMatrix::from_fn(k, k, |r, c| h[(r, c)] * dfull[c] / dfull[r]);
+    let js = DMatrix::from_fn(k, k, |r, c| j[(r, c)] * dfull[c] / dfull[r]);
+    // Compress to 2n×2n: the rows of Wᵀ-complement, W = the last m columns [B; −S; R].
+    let (h2, j2) = if m == 0 {
+        (hs, js)
     } else {
-        h.view_mut((0, 0), (n, n)).copy_from(&p.abar);
-        h.view_mut((0, n), (n, n)).copy_from(&-&p.g);
-        h.view_mut((n, 0), (n, n)).copy_from(&-&p.qbar);
-        h.view_mut((n, n), (n, n)).copy_from(&-p.abar.transpose());
-        stable_graph(&h, n, false)?
+        let w = hs.columns(2 * n, m).into_owned();
+        let qr = w.qr();
+        let mut hh = hs.columns(0, 2 * n).into_owned();
+        let mut jj = js.columns(0, 2 * n).into_owned();
+        qr.q_tr_mul(&mut hh);
+        qr.q_tr_mul(&mut jj);
+        (hh.rows(m, 2 * n).into_owned(), jj.rows(m, 2 * n).into_owned())
     };
-    // Newton refinement in correction form while the residual decreases.
-    let mut x = x0;
-    let (mut res, mut rel, mut k) = p.residual(&x, discrete)?;
+    let mut g = qz::qz(&h2, &j2)?;
+    let (pencil_eigenvalues, boundary_margin) = check_boundary(&g, &ps, discrete)?;
+    let stable = |a: C64, b: C64| {
+        if discrete {
+            a.norm() < b.norm()
+        } else {
+            (a * b.conj()).re < 0.0
+        }
+    };
+    let (what, inside) = pencil_words(discrete);
+    let count = g.reorder(stable);
+    if count != n {
+        return Err(Error::NotStabilizing(format!(
+            "the {what} has {count} eigenvalues {inside}, a stabilizing solution needs exactly {n}"
+        )));
+    }
+    let u11 = g.z.view((0, 0), (n, n)).into_owned();
+    let u21 = g.z.view((n, 0), (n, n)).into_owned();
+    let sv = singular_values_c(&u11).unwrap_or_else(|| vec![f64::NAN]);
+    let (smax, smin) = (sv[0], sv[sv.len() - 1]);
+    let graph_tol = GRAPH_TOL * (2 * n) as f64 * f64::EPSILON;
+    if smin.is_nan() || smin <= graph_tol * smax {
+        return Err(Error::NotStabilizing(format!(
+            "the stable deflating subspace [U11; U21] of the {what} is not a graph: U11 has \
+             smallest singular value {smin:.2e} (largest {smax:.2e}, tolerance {:.1e}): an unstable \
+             or marginal mode that is uncontrollable (Kalman filter: unobservable)",
+            graph_tol * smax
+        )));
+    }
+    // X' Ūᵀ... solve U11ᵀ X'ᵀ = U21ᵀ (no inverse formed).
+    let xt = u11.transpose().lu().solve(&u21.transpose()).ok_or(Error::Singular {
+        what: "U11 of the stable deflating subspace".into(),
+        rcond: smin / smax,
+    })?;
+    let x0 = sym(&xt.transpose().map(|z| z.re));
+    // Newton refinement of X' in the balanced coordinates while the residual decreases.
+    let mut xs = x0;
+    let (mut res, mut rel, mut ks) = ps.residual(&xs, discrete)?;
     for _ in 0..MAX_NEWTON {
         if rel == 0.0 {
             break;
         }
-        let ak_t = (&p.a - &p.b * &k).transpose();
+        let ak_t = (&ps.a - &ps.b * &ks).transpose();
         let delta = match if discrete {
             dlyap(&ak_t, &res)
         } else {
@@ -474,16 +648,21 @@ fn riccati(p: &Problem, discrete: bool) -> Result<RiccatiSolution> {
             Ok(d) => d,
             Err(_) => break,
         };
-        let x1 = sym(&(&x + delta));
-        let Ok((res1, rel1, k1)) = p.residual(&x1, discrete) else {
+        let x1 = sym(&(&xs + delta));
+        let Ok((res1, rel1, k1)) = ps.residual(&x1, discrete) else {
             break;
         };
         if rel1.is_nan() || rel1 >= rel {
             break;
         }
-        (x, res, rel, k) = (x1, res1, rel1, k1);
+        (xs, res, rel, ks) = (x1, res1, rel1, k1);
     }
-    let closed_loop_poles = eigvals(&(&p.a - &p.b * &k))?;
+    // Back to the original coordinates: X = Dx⁻¹ X' Dx⁻¹.
+    let x = sym(&DMatrix::from_fn(n, n, |i, j| xs[(i, j)] / (dx[i] * dx[j])));
+    let (_, rel, k) = p.residual(&x, discrete)?;
+    // Closed-loop poles from the balanced closed loop Dx⁻¹ (A − B K) Dx.
+    let kb = DMatrix::from_fn(m, n, |i, j| k[(i, j)] * dx[j] / du[i]);
+    let closed_loop_poles = eigvals(&(&ps.a - &ps.b * &kb))?;
     let stabilizing = closed_loop_poles
         .iter()
         .all(|z| if discrete { z.norm() < 1.0 } else { z.re < 0.0 });
@@ -493,50 +672,162 @@ fn riccati(p: &Problem, discrete: bool) -> Result<RiccatiSolution> {
         residual_norm: rel,
         stabilizing,
         closed_loop_poles,
+        pencil_eigenvalues,
+        boundary_margin,
     })
 }
 
-/// `X = U21 U11⁻¹` from the invariant subspace of the eigenvalues of `h` (2n×2n) with
-/// negative real part; refuses eigenvalues on the imaginary axis and a singular U11.
-fn stable_graph(h: &DMatrix<f64>, n: usize, discrete: bool) -> Result<DMatrix<f64>> {
-    if n == 0 {
-        return Ok(DMatrix::zeros(0, 0));
-    }
-    let (u, t, k) = ordered_schur(h, |z| z.re < 0.0)?;
-    let tol = AXIS_TOL * h.norm().max(1.0);
-    let (what, boundary) = if discrete {
-        ("symplectic pencil", "unit circle")
+fn pencil_words(discrete: bool) -> (&'static str, &'static str) {
+    if discrete {
+        ("symplectic pencil", "inside the unit circle")
     } else {
-        ("Hamiltonian", "imaginary axis")
+        ("Hamiltonian pencil", "in the open left half-plane")
+    }
+}
+
+/// Scale-free distance of `λ = α/β` to the stability boundary: `||α| − |β|| / √(2(|α|² + |β|²))`
+/// (unit circle; the chordal distance to `λ/|λ|`) or `|Re(α β̄)| / (max(|α|, |β|) |β|)`
+/// (imaginary axis: `|Re λ|` for `|λ| ≤ 1`, `|Re λ| / |λ|` beyond, for a pair normalized to
+/// `‖S‖ = ‖T‖`).
+fn boundary_distance(a: C64, b: C64, discrete: bool) -> f64 {
+    if discrete {
+        let size = a.norm_sqr() + b.norm_sqr();
+        (a.norm() - b.norm()).abs() / (2.0 * size).sqrt()
+    } else if b.norm() == 0.0 {
+        0.0
+    } else {
+        // |Re λ| for |λ| ≤ 1, |Re λ| / |λ| beyond: ∞ is no boundary point when R is definite.
+        (a * b.conj()).re.abs() / (a.norm().max(b.norm()) * b.norm())
+    }
+}
+
+/// Chordal distance between `α₁/β₁` and `α₂/β₂`.
+fn chordal(a1: C64, b1: C64, a2: C64, b2: C64) -> f64 {
+    (a1 * b2 - a2 * b1).norm() / ((a1.norm_sqr() + b1.norm_sqr()).sqrt() * (a2.norm_sqr() + b2.norm_sqr()).sqrt())
+}
+
+/// For every diagonal entry of a generalized Schur form closer to the boundary than 1e-3:
+/// `(index, distance, tolerance, κ)` with tolerance `BOUNDARY_TOL · dim · ε · κ · ‖(S, T)‖_F`.
+/// In continuous time the pair is first normalized to `‖S‖_F = ‖T‖_F` (a positive scaling of λ,
+/// which keeps the half-planes).
+fn near_boundary(g: &qz::GeneralizedSchur, discrete: bool) -> Vec<(usize, f64, f64, f64)> {
+    let mut gn;
+    let g = if discrete {
+        g
+    } else {
+        gn = g.clone();
+        let (ns, nt) = (gn.s.norm(), gn.t.norm());
+        if ns > 0.0 && nt > 0.0 {
+            gn.s /= C64::new(ns, 0.0);
+            gn.t /= C64::new(nt, 0.0);
+        }
+        &gn
     };
-    if let Some(mu) = (0..2 * n).map(|i| t[(i, i)]).find(|z| z.re.abs() <= tol) {
-        // Report the eigenvalue of the pencil itself: λ = (1 + μ)/(1 − μ) in discrete time.
-        let one = C64::new(1.0, 0.0);
-        let lam = if discrete { (one + mu) / (one - mu) } else { mu };
+    let norm = (g.s.norm_squared() + g.t.norm_squared()).sqrt();
+    let dim = g.dim() as f64;
+    g.alpha_beta()
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &(a, b))| {
+            let d = boundary_distance(a, b, discrete);
+            (d <= 1e-3).then(|| {
+                let kappa = g.condition(i);
+                (i, d, BOUNDARY_TOL * dim * f64::EPSILON * kappa * norm, kappa)
+            })
+        })
+        .collect()
+}
+
+/// The decision rule (see the module documentation): an eigenvalue of the pencil within its
+/// rounding tolerance of the boundary means no stabilizing solution, unless it is the image of a
+/// mode of `Ā = A − B R⁻¹Sᵀ` (or of its partner `1/λ̄`, resp. `−λ̄`) that is itself resolved off
+/// the boundary — an uncontrollable or unweighted mode close to, but not on, the boundary.
+/// Returns the eigenvalues (α, β) and the smallest ratio `distance / tolerance` over the
+/// eigenvalues that are not so explained.
+fn check_boundary(g: &qz::GeneralizedSchur, p: &Problem, discrete: bool) -> Result<(Vec<(C64, C64)>, f64)> {
+    let ab = g.alpha_beta();
+    let (what, _) = pencil_words(discrete);
+    if let Some(i) = ab.iter().position(|(a, b)| a.norm_sqr() + b.norm_sqr() == 0.0) {
         return Err(Error::NotStabilizing(format!(
-            "the {what} has an eigenvalue {lam:.6} on (or within {tol:.1e} of) the {boundary}"
+            "the {what} is singular (α = β = 0 at position {i}): the data do not define a Riccati equation"
         )));
     }
-    if k != n {
-        return Err(Error::NotStabilizing(format!(
-            "the {what} has {k} stable eigenvalues, expected {n}"
-        )));
+    let near = near_boundary(g, discrete);
+    let mut margin = f64::INFINITY;
+    // Modes of Ā, computed only when needed: (α, β, distance, tolerance).
+    let mut modes: Option<Vec<(C64, C64, f64, f64)>> = None;
+    for (i, d, tol, kappa) in near {
+        let (a, b) = ab[i];
+        if d > tol {
+            margin = margin.min(d / tol);
+            continue;
+        }
+        if modes.is_none() {
+            let abar = match solve(&p.r, &p.s.transpose(), p.r_name) {
+                Ok(rs) => &p.a - &p.b * rs,
+                Err(_) => p.a.clone(),
+            };
+            let na = abar.nrows();
+            let ga = qz::qz(&abar, &DMatrix::identity(na, na))?;
+            let ab_a = ga.alpha_beta();
+            let mut list: Vec<(C64, C64, f64, f64)> = ab_a
+                .iter()
+                .map(|&(x, y)| (x, y, boundary_distance(x, y, discrete), 0.0))
+                .collect();
+            for (j, dj, tj, _) in near_boundary(&ga, discrete) {
+                list[j].2 = dj;
+                list[j].3 = tj;
+            }
+            modes = Some(list);
+        }
+        // The partner of λ under the pencil's symmetry: 1/λ̄ (β̄/ᾱ), resp. −λ̄.
+        let (pa, pb) = if discrete {
+            (b.conj(), a.conj())
+        } else {
+            (-a.conj(), b.conj())
+        };
+        let nearest = modes.as_ref().and_then(|list| {
+            list.iter()
+                .map(|&(x, y, dx, tx)| (chordal(a, b, x, y).min(chordal(pa, pb, x, y)), x / y, dx, tx))
+                .min_by(|u, v| u.0.total_cmp(&v.0))
+        });
+        if let Some((dist, _, dx, tx)) = nearest {
+            if dist <= tol && dx > tx {
+                continue; // a mode of Ā resolved off the boundary
+            }
+        }
+        let lam = a / b;
+        let mode = match nearest {
+            Some((dist, mu, dx, _)) if dist <= tol => {
+                format!("; Ā = A − B R⁻¹Sᵀ has the mode {mu:.6} there (relative distance {dx:.1e} to the boundary)")
+            }
+            _ => String::new(),
+        };
+        let msg = if discrete {
+            format!(
+                "the {what} has eigenvalue {lam:.6} on the unit circle (| |λ|−1 | = {:.1e}, relative distance \
+                 {d:.1e} within the rounding tolerance {tol:.1e} of an eigenvalue with condition {kappa:.1e}{mode}): \
+                 a mode on the unit circle that is unweighted or uncontrollable (Kalman filter: undisturbed or \
+                 unobservable)",
+                (lam.norm() - 1.0).abs()
+            )
+        } else if b.norm() <= f64::EPSILON * a.norm() {
+            format!(
+                "the {what} has an infinite eigenvalue (|β/α| = {:.1e}): R is numerically singular",
+                b.norm() / a.norm()
+            )
+        } else {
+            format!(
+                "the {what} has eigenvalue {lam:.6} on the imaginary axis (|Re λ| = {:.1e}, relative distance \
+                 {d:.1e} within the rounding tolerance {tol:.1e} of an eigenvalue with condition {kappa:.1e}{mode}): \
+                 a mode on the imaginary axis that is unweighted or uncontrollable (Kalman filter: undisturbed or \
+                 unobservable)",
+                lam.re.abs()
+            )
+        };
+        return Err(Error::NotStabilizing(msg));
     }
-    let u11 = u.view((0, 0), (n, n)).into_owned();
-    let u21 = u.view((n, 0), (n, n)).into_owned();
-    let sv = u11.clone().svd(false, false).singular_values;
-    let rc = sv.min() / sv.max();
-    if rc.is_nan() || rc < RCOND_MIN {
-        return Err(Error::NotStabilizing(format!(
-            "the stable invariant subspace of the {what} is not a graph (rcond of U11 {rc:.1e}): \
-             an unstable or marginal mode is uncontrollable"
-        )));
-    }
-    let xt = u11.transpose().lu().solve(&u21.transpose()).ok_or(Error::Singular {
-        what: "U11".into(),
-        rcond: rc,
-    })?;
-    Ok(sym(&xt.transpose().map(|z| z.re)))
+    Ok((ab, margin))
 }
 
 fn is_symmetric(m: &DMatrix<f64>) -> bool {
