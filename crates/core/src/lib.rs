@@ -9,6 +9,8 @@
 //!   observability, c2d (ZOH, Tustin) and d2c.
 //! * [`mateqn`] — algebraic Riccati (`care`, `dare`) and Lyapunov (`lyap`, `dlyap`) equations,
 //!   LQR / DLQR and steady-state Kalman gains.
+//! * [`qz`] — the complex QZ (generalized Schur) form of a matrix pair (faer's), its reordering
+//!   and the condition numbers of generalized eigenvalues (written here), for the Riccati solvers.
 //! * [`place`] — robust single- and multi-input pole placement (Kautsky–Nichols–Van Dooren).
 //! * [`washout`] — Definitions 2/3, Theorems 1/2 (eqs. 13, 21, 23, Remark 1), ways to choose
 //!   F and L (poles, LQR/Kalman, modal), design diagnostics, and the baselines (8)/(9) and
@@ -17,7 +19,7 @@
 //! * [`format`] — the JSON model format of DESIGN.md §2 (strings in, strings out; no files).
 //!
 //! No Rust crate does washout design or trustworthy Riccati / Lyapunov / MIMO pole placement;
-//! those are written here on top of nalgebra's Schur, SVD, QR and matrix exponential.
+//! those are written here on top of nalgebra's Schur, SVD, QR and matrix exponential, and faer's QZ.
 //! Nothing in this crate touches files, terminals or networks.
 //!
 //! ## Conventions (DESIGN.md §1)

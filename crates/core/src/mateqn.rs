@@ -16,7 +16,7 @@
 //!   1981; also scipy's `solve_continuous_are` / `solve_discrete_are`). Neither R⁻¹ nor the
 //!   inverse of any pencil block is formed, so singular A (discrete poles at z = 0, pencil
 //!   eigenvalues 0 and ∞), cheap control (tiny R) and tiny measurement noise are fine:
-//!   1. the (2n+m)-pencil `H − λJ` in (x, μ, u): continuous
+//!   1. the (2n+m)-pencil (rows and columns x, μ = X x, u) `H − λJ` in (x, μ, u): continuous
 //!      `H = [A 0 B; −Q −Aᵀ −S; Sᵀ Bᵀ R]`, `J = diag(I, I, 0)`; discrete
 //!      `H = [A 0 B; −Q I −S; Sᵀ 0 R]`, `J = [I 0 0; 0 Aᵀ 0; 0 −Bᵀ 0]`;
 //!   2. **scaling**: a diagonal similarity `D⁻¹(H, J)D`, `D = diag(Dx, Dx⁻¹, Du)` of powers of
@@ -232,8 +232,10 @@ fn bartels_stewart(a: &DMatrix<f64>, q: &DMatrix<f64>, discrete: bool) -> Result
 /// A is n×n, B n×m, Q n×n symmetric, R m×m symmetric positive definite, S n×m (or `None`).
 /// Errors: [`Error::Dimension`], [`Error::NonFinite`], [`Error::Invalid`] (asymmetric Q or R),
 /// [`Error::Singular`] (R not positive definite or ill-conditioned), [`Error::NotStabilizing`]
-/// (a Hamiltonian eigenvalue on the imaginary axis, or a stable invariant subspace that is not
-/// a graph — an unstable or marginal mode that is uncontrollable).
+/// (an eigenvalue of the Hamiltonian pencil on the imaginary axis, named with its distance, or a
+/// stable deflating subspace that is not a graph — an unstable uncontrollable mode; see the
+/// module documentation for the rule). Method: SB02OD's extended pencil, balanced, compressed,
+/// complex QZ, reordered.
 pub fn care(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -249,8 +251,9 @@ pub fn care(
 /// (scipy `solve_discrete_are(A, B, Q, R, s=S)`, python-control `dare`). A may be singular.
 ///
 /// Shapes and errors as for [`care`]; in addition `R + BᵀXB` must be positive definite
-/// ([`Error::Singular`]), and a symplectic eigenvalue on the unit circle (including z = −1,
-/// which makes the Cayley transform singular) gives [`Error::NotStabilizing`].
+/// ([`Error::Singular`]), and an eigenvalue of the symplectic pencil on the unit circle gives
+/// [`Error::NotStabilizing`] naming it (z = 1 and z = −1 alike: no transform of the pencil is
+/// used; eigenvalues 0 and ∞ from a singular A are harmless).
 pub fn dare(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -521,7 +524,7 @@ fn osborne(m: &DMatrix<f64>) -> Vec<f64> {
     let mut d = vec![1.0f64; k];
     for _ in 0..100 {
         let mut changed = false;
-        for i in 0..k {
+        for (i, di) in d.iter_mut().enumerate() {
             let c: f64 = mm.column(i).iter().sum();
             let r: f64 = mm.row(i).iter().sum();
             if c == 0.0 || r == 0.0 || !(c.is_finite() && r.is_finite()) {
@@ -533,7 +536,7 @@ fn osborne(m: &DMatrix<f64>) -> Vec<f64> {
             }
             let f = e.exp2();
             if c * f + r / f < 0.95 * (c + r) {
-                d[i] *= f;
+                *di *= f;
                 mm.column_mut(i).scale_mut(f);
                 mm.row_mut(i).scale_mut(1.0 / f);
                 changed = true;

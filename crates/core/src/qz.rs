@@ -287,3 +287,161 @@ impl GeneralizedSchur {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn rand_mat(rng: &mut ChaCha8Rng, n: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0))
+    }
+
+    fn to_c(m: &DMatrix<f64>) -> DMatrix<C64> {
+        m.map(|v| C64::new(v, 0.0))
+    }
+
+    /// ‖Qᴴ A Z − S‖, ‖Qᴴ B Z − T‖ (relative), unitarity of Q, Z and exact triangularity.
+    fn check_form(g: &GeneralizedSchur, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+        let n = g.dim();
+        let (ac, bc) = (to_c(a), to_c(b));
+        let ra = (g.q.adjoint() * &ac * &g.z - &g.s).norm() / ac.norm().max(1e-300);
+        let rb = (g.q.adjoint() * &bc * &g.z - &g.t).norm() / bc.norm().max(1e-300);
+        assert!(ra < 1e-13 && rb < 1e-13, "reconstruction {ra:e} {rb:e}");
+        let eye = DMatrix::<C64>::identity(n, n);
+        assert!((g.q.adjoint() * &g.q - &eye).norm() < 1e-13);
+        assert!((g.z.adjoint() * &g.z - &eye).norm() < 1e-13);
+        for j in 0..n {
+            for i in j + 1..n {
+                assert_eq!(g.s[(i, j)], C64::new(0.0, 0.0));
+                assert_eq!(g.t[(i, j)], C64::new(0.0, 0.0));
+            }
+        }
+    }
+
+    fn sorted_eigs(g: &GeneralizedSchur) -> Vec<C64> {
+        let mut e: Vec<C64> = g.alpha_beta().iter().map(|(a, b)| a / b).collect();
+        e.sort_by(|x, y| x.re.total_cmp(&y.re).then(x.im.total_cmp(&y.im)));
+        e
+    }
+
+    #[test]
+    fn decomposition_and_reordering_random_pairs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for n in [1, 2, 3, 7, 20, 40] {
+            let (a, b) = (rand_mat(&mut rng, n), rand_mat(&mut rng, n));
+            let mut g = qz(&a, &b).unwrap();
+            check_form(&g, &a, &b);
+            let before = sorted_eigs(&g);
+            // det(A − λB) = 0 at each eigenvalue: smallest singular value of A − λB tiny.
+            for l in &before {
+                let m = to_c(&a) - to_c(&b) * *l;
+                let sv = m.svd(false, false).singular_values;
+                let scale = a.norm() + l.norm() * b.norm();
+                assert!(sv.min() < 1e-12 * scale, "n = {n}: λ = {l}, σ_min {:e}", sv.min());
+            }
+            let inside = |x: C64, y: C64| x.norm() < y.norm();
+            let k = g.reorder(inside);
+            check_form(&g, &a, &b);
+            let ab = g.alpha_beta();
+            assert!(ab[..k].iter().all(|&(x, y)| inside(x, y)));
+            assert!(ab[k..].iter().all(|&(x, y)| !inside(x, y)));
+            let mut after = sorted_eigs(&g);
+            for x in &before {
+                let (j, d) = after
+                    .iter()
+                    .enumerate()
+                    .map(|(j, y)| (j, (x - y).norm()))
+                    .min_by(|p, q| p.1.total_cmp(&q.1))
+                    .unwrap();
+                assert!(d <= 1e-10 * (1.0 + x.norm()), "n = {n}: {x} lost ({d:e})");
+                after.swap_remove(j);
+            }
+        }
+    }
+
+    #[test]
+    fn swap_exchanges_finite_and_infinite_eigenvalues() {
+        // B singular: an infinite eigenvalue (β = 0) among finite ones.
+        let a = DMatrix::from_row_slice(3, 3, &[1.0, 2.0, 0.5, 0.0, 3.0, -1.0, 0.0, 0.0, 0.25]);
+        let b = DMatrix::from_row_slice(3, 3, &[1.0, 0.3, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0]);
+        let mut g = qz(&a, &b).unwrap();
+        let inf = g.alpha_beta().iter().filter(|(_, y)| y.norm() < 1e-14).count();
+        assert_eq!(inf, 1);
+        for k in [0, 1, 0, 1, 1] {
+            let (e0, e1) = (g.alpha_beta()[k], g.alpha_beta()[k + 1]);
+            g.swap(k);
+            check_form(&g, &a, &b);
+            let (f0, f1) = (g.alpha_beta()[k], g.alpha_beta()[k + 1]);
+            // Same eigenvalues, exchanged (compared as points of the projective line).
+            let same = |p: (C64, C64), q: (C64, C64)| {
+                (p.0 * q.1 - p.1 * q.0).norm() < 1e-13 * (1.0 + p.0.norm()) * (1.0 + q.0.norm())
+            };
+            assert!(same(e0, f1) && same(e1, f0), "swap {k}: {e0:?} {e1:?} -> {f0:?} {f1:?}");
+        }
+        // Move the infinite eigenvalue last, the one at 1/4 first.
+        let k = g.reorder(|x, y| y.norm() > 1e-14 && (x / y - C64::new(0.25, 0.0)).norm() < 1e-12);
+        assert_eq!(k, 1);
+        check_form(&g, &a, &b);
+        assert!(g.alpha_beta()[2].1.norm() > 1e-14 || g.alpha_beta()[1].1.norm() > 1e-14);
+    }
+
+    #[test]
+    fn condition_numbers_of_known_pairs() {
+        // Diagonal pair: x = y = e_k, κ = 1/√(|α|² + |β|²).
+        let s = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![
+            C64::new(2.0, 0.0),
+            C64::new(0.0, 1.0),
+        ]));
+        let t = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![
+            C64::new(1.0, 0.0),
+            C64::new(3.0, 0.0),
+        ]));
+        let e = DMatrix::<C64>::identity(2, 2);
+        let g = GeneralizedSchur {
+            s,
+            t,
+            q: e.clone(),
+            z: e,
+        };
+        assert!((g.condition(0) - 1.0 / 5f64.sqrt()).abs() < 1e-15);
+        assert!((g.condition(1) - 1.0 / 10f64.sqrt()).abs() < 1e-15);
+        // Nearly defective: S = [1 c; 0 1+γ], T = I. For λ = 1: x = e₁, y = (1, −c/γ)ᴴ-direction,
+        // κ = √(1 + |c/γ|²) / √2; for λ = 1+γ the same by symmetry.
+        let (c, gam) = (3.0, 1e-6);
+        let s = DMatrix::from_row_slice(2, 2, &[1.0, c, 0.0, 1.0 + gam]).map(|v| C64::new(v, 0.0));
+        let e = DMatrix::<C64>::identity(2, 2);
+        let g = GeneralizedSchur {
+            s,
+            t: e.clone(),
+            q: e.clone(),
+            z: e,
+        };
+        let want0 = (1.0 + (c / gam).powi(2)).sqrt() / 2f64.sqrt();
+        let want1 = (1.0 + (c / gam).powi(2)).sqrt() / (1.0 + (1.0 + gam).powi(2)).sqrt();
+        assert!(
+            (g.condition(0) / want0 - 1.0).abs() < 1e-8,
+            "{} vs {want0}",
+            g.condition(0)
+        );
+        assert!(
+            (g.condition(1) / want1 - 1.0).abs() < 1e-8,
+            "{} vs {want1}",
+            g.condition(1)
+        );
+    }
+
+    #[test]
+    fn bad_input() {
+        assert!(matches!(
+            qz(&DMatrix::zeros(2, 3), &DMatrix::zeros(2, 2)),
+            Err(Error::Dimension(_))
+        ));
+        let mut a = DMatrix::<f64>::identity(2, 2);
+        a[(0, 1)] = f64::NAN;
+        assert!(matches!(qz(&a, &DMatrix::identity(2, 2)), Err(Error::NonFinite(_))));
+        let g = qz(&DMatrix::zeros(0, 0), &DMatrix::zeros(0, 0)).unwrap();
+        assert_eq!(g.dim(), 0);
+    }
+}
