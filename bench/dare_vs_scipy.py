@@ -20,8 +20,13 @@ import subprocess
 import sys
 import timeit
 
-import numpy as np
-import scipy.linalg as sla
+# Ours is single-threaded: time scipy on one BLAS thread too (threads spinning on a busy 2-core
+# machine also make its timings erratic).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import scipy.linalg as sla  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CASES = os.path.join(ROOT, "crates", "core", "benches", "dare_cases.json")

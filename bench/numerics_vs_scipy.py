@@ -20,7 +20,9 @@ Classes (each with CASES random plants per domain and design; n = 2..30, 2..3 in
 
 For each Riccati case: scipy's ``solve_continuous_are`` / ``solve_discrete_are`` gives X, the
 gain is formed from it (LQR K; Kalman predictor gain), and scipy's solution counts as
-stabilizing when numpy's eigenvalues of its closed loop are strictly stable. Ours comes from the
+stabilizing when numpy's eigenvalues of its closed loop are strictly stable; as a second
+reference, scipy's X is refined by Newton steps here (numpy + scipy's Lyapunov solvers) while
+its residual decreases. Ours comes from the
 Rust example ``numerics_cases`` (lqr / dlqr / kalman / dkalman). Reported: the worst relative
 gain difference ||K_ours - K_scipy||_F / ||K_scipy||_F over cases where both give a
 stabilizing solution, the worst relative residual of OUR X recomputed here by the textbook
@@ -214,6 +216,30 @@ def rounding_floor(a, b, q, r, x, discrete, seed=0):
     return residual(a, b, q, r, x * (1 + np.finfo(float).eps * e), discrete)
 
 
+def newton_refined(a, b, q, r, x, discrete, steps=8):
+    """scipy's X refined here by Newton steps (Hewer / Kleinman in correction form, numpy and
+    scipy's Lyapunov solvers) while the textbook residual decreases: a second reference where
+    scipy's own residual shows it is inaccurate."""
+    best = residual(a, b, q, r, x, discrete)
+    for _ in range(steps):
+        k = gain(a, b, r, x, discrete)
+        ak = a - b @ k
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if discrete:
+                res = a.T @ x @ a - x - a.T @ x @ b @ k + q
+                d = sla.solve_discrete_lyapunov(ak.T, (res + res.T) / 2, method="bilinear")
+            else:
+                res = a.T @ x + x @ a - x @ b @ k + q
+                d = sla.solve_continuous_lyapunov(ak.T, -(res + res.T) / 2)
+        x1 = x + (d + d.T) / 2
+        r1 = residual(a, b, q, r, x1, discrete)
+        if not r1 < best:
+            break
+        x, best = x1, r1
+    return x
+
+
 def rel(x, y):
     return float(np.linalg.norm(x - y) / max(np.linalg.norm(y), 1e-300))
 
@@ -298,7 +324,7 @@ def main():
 
     print("Riccati designs (gain error vs scipy where both are stabilizing; residual of our X recomputed in numpy)")
     head = f"{'class':<11}{'dom':>4}{'design':>8}{'cases':>6}{'gain err':>10}{'residual':>10}" \
-           f"{'res/floor':>10}{'err@well':>10}{'sp resid':>10}{'ours ref':>9}{'sp bad':>7}{'both ok':>8}{'ref&sp ok':>10}"
+           f"{'res/floor':>10}{'vs sp+N':>10}{'sp resid':>10}{'ours ref':>9}{'sp bad':>7}{'both ok':>8}{'ref&sp ok':>10}"
     print(head)
     print("-" * len(head))
     refusal_msgs = []
@@ -335,8 +361,9 @@ def main():
                         both += 1
                         e = rel(k, ks)
                         gerr = e if gerr is None else max(gerr, e)
-                        if rr <= 1e-12 and sr <= 1e-12:
-                            gwell = e if gwell is None else max(gwell, e)
+                        xn = newton_refined(a, b, q, r, xs, dom == "d")
+                        en = rel(k, gain(a, b, r, xn, dom == "d"))
+                        gwell = en if gwell is None else max(gwell, en)
                 print(f"{cls:<11}{dom:>4}{des:>8}{len(sel):>6}{fmt(gerr):>10}{fmt(res):>10}{fmt(excess if res and res > 1e-12 else None):>10}{fmt(gwell):>10}{fmt(sres):>10}"
                       f"{refused:>9}{sp_bad:>7}{both:>8}{wrong_ref:>10}")
     print()
@@ -385,7 +412,7 @@ def main():
     print("columns: gain err = worst ||K-K_scipy||/||K_scipy|| where both stabilizing; residual = worst of our X;")
     print("res/floor = over our residuals > 1e-12, the worst ratio to the residual of X perturbed by one")
     print("roundoff per entry (the floor of X stored in double precision);")
-    print("err@well = the same over cases where both residuals are <= 1e-12 (well-conditioned problems);")
+    print("vs sp+N = worst gain error against scipy's X refined by Newton steps in numpy/scipy;")
     print("sp resid = worst of scipy's X where stabilizing; ours ref = our refusals; sp bad = scipy non-stabilizing")
     print("or failed; both ok = cases compared; ref&sp ok = our refusals where scipy found a stabilizing X.")
     if args.show_refusals:

@@ -30,26 +30,46 @@
 //!   4. complex **QZ** of the 2n×2n pencil and **reordering** of the stable eigenvalues
 //!      (`|λ| < 1`, resp. `Re λ < 0`) to the leading block; `[U11; U21]` = the leading n
 //!      columns of Z, `X' = U21 U11⁻¹` (a linear solve with U11ᵀ), real part, symmetrized;
-//!   5. Newton refinement in the balanced coordinates while the residual decreases
+//!   5. Newton refinement in the balanced coordinates while the residual decreases (none once
+//!      it is below 16 ε)
 //!      (Kleinman `A_Kᵀ Δ + Δ A_K + Res(X) = 0` with [`lyap`], resp. Hewer
 //!      `A_Kᵀ Δ A_K − Δ + Res(X) = 0` with [`dlyap`]); then `X = Dx⁻¹ X' Dx⁻¹`, and the gain and
 //!      residual are computed from X in the original coordinates.
 //!
 //! ## When there is no stabilizing solution
 //! Decided from the generalized eigenvalues `λ = α/β` that the QZ found, not from condition
-//! numbers of intermediate matrices: an eigenvalue is on the unit circle (imaginary axis) when
-//! its scale-free distance `||α| − |β|| / √(2(|α|² + |β|²))` (resp. `|Re(α β̄)| / (|α|² + |β|²)`)
-//! is at most `10 · 2n · ε · κ · ‖(S, T)‖_F`, the first-order bound on how far rounding in the
-//! QZ can move it (κ its chordal condition number, [`crate::qz::GeneralizedSchur::condition`]).
-//! A simple eigenvalue near the boundary (a stable uncontrollable mode at −0.99999999, say) is
-//! accepted; a mode on the boundary that is unweighted or uncontrollable is refused, named, with
-//! its distance. (A controllable but unweighted mode on the boundary is a 2×2 Jordan block of the
-//! pencil: rounding splits it by √ε, and its κ ~ 1/√ε is what the rule sees.) Infinite
-//! eigenvalues (β = 0) are outside the unit circle, and in continuous time mean R is numerically
-//! singular. Then exactly n eigenvalues must be stable, and U11 must be invertible: a stable
-//! deflating subspace that is not a graph (`σ_min(U11) ≤ 10 · 2n · ε · σ_max(U11)`) means an
-//! unstable uncontrollable (undetectable) mode, refused with the singular values. Finally
-//! [`RiccatiSolution::stabilizing`] is checked on the computed closed loop.
+//! numbers of intermediate matrices:
+//! 1. an eigenvalue is *on the unit circle* when its scale-free distance
+//!    `||α| − |β|| / √(2(|α|² + |β|²))` (chordal distance to `λ/|λ|`) is at most
+//!    `10 · 2n · ε · κ · ‖(S, T)‖_F`, the first-order bound on how far rounding in the QZ can move
+//!    it (κ its chordal condition number, [`crate::qz::GeneralizedSchur::condition`]). In
+//!    continuous time the pair is first normalized to `‖S‖ = ‖T‖` and the distance to the
+//!    *imaginary axis* is `|Re λ|` for `|λ| ≤ 1`, `|Re λ| / |λ|` beyond (∞ is no boundary point:
+//!    R is positive definite, and the large eigenvalues of cheap control must not count as
+//!    "near ∞");
+//! 2. such an eigenvalue is nevertheless accepted when it is the image of a mode μ of
+//!    `Ā = A − B R⁻¹Sᵀ` (λ ≈ μ or its partner `1/μ̄`, resp. `−μ̄`, within the same tolerance) that
+//!    is itself resolved off the boundary by the same test on Ā. This is the stable
+//!    uncontrollable (or unweighted) mode close to the boundary, e.g. z = −0.99999999: its pencil
+//!    pair `(μ, 1/μ)` is 2e-8 apart and individually ill-conditioned (κ ~ 1e7), and only the
+//!    structure tells that it cannot cross. A controllable but unweighted mode *on* the boundary is
+//!    a 2×2 Jordan block of the pencil that rounding splits by ~√ε: Ā has the mode on the boundary,
+//!    so it is refused. The refusal names the eigenvalue, its distance, the tolerance, κ and the
+//!    mode of Ā. Infinite eigenvalues (β = 0, from a singular A) are outside the unit circle;
+//!    in continuous time they would mean a numerically singular R. Limitation: a closed-loop pole
+//!    within rounding of the boundary that is no mode of Ā (cheap control towards a plant zero
+//!    at ~1e-8 from the boundary) is refused;
+//! 3. exactly n eigenvalues must be stable, and U11 must be invertible: a stable deflating
+//!    subspace that is not a graph (`σ_min(U11) ≤ 10 · 2n · ε · σ_max(U11)`) means an unstable
+//!    uncontrollable (undetectable) mode, refused with the singular values;
+//! 4. finally [`RiccatiSolution::stabilizing`] is checked on the computed (balanced) closed loop,
+//!    and the LQR / Kalman wrappers refuse a solution that is not.
+//!
+//! ## Accuracy
+//! `bench/numerics_vs_scipy.py` measures classes of hard problems against scipy. The residual
+//! reaches ~1e-15 in discrete time; in continuous time with cheap control (R = 1e-12) or a weighted
+//! uncontrollable mode near the axis (‖X‖ ~ 1e8), rounding X itself to double precision already
+//! gives a textbook residual of 1e-9…1e-7, and ours stays within a small factor of that floor.
 //!
 //! ## Conventions
 //! * Equations: `A X + X Aᵀ + Q = 0` (continuous Lyapunov; python-control `lyap(A, Q)`, scipy
@@ -81,6 +101,8 @@ const BOUNDARY_TOL: f64 = 10.0;
 const GRAPH_TOL: f64 = 10.0;
 /// At most this many Newton refinement steps.
 const MAX_NEWTON: usize = 10;
+/// No Newton step is tried once the relative residual is this small (a few roundoffs).
+const NEWTON_DONE: f64 = 16.0 * f64::EPSILON;
 
 /// A solution of [`care`] or [`dare`].
 #[derive(Debug, Clone, PartialEq)]
@@ -105,7 +127,9 @@ pub struct RiccatiSolution {
     pub pencil_eigenvalues: Vec<(C64, C64)>,
     /// The smallest ratio of an eigenvalue's distance to the stability boundary to the rounding
     /// tolerance of the decision rule (> 1 for every accepted problem; ∞ when no eigenvalue is
-    /// within 1e-3 of the boundary).
+    /// within 1e-3 of the boundary). Eigenvalues accepted because they are images of a mode of
+    /// `A − B R⁻¹Sᵀ` resolved off the boundary (e.g. a stable uncontrollable mode at −0.99999999)
+    /// are not counted.
     pub boundary_margin: f64,
 }
 
@@ -588,7 +612,8 @@ fn riccati(p: &Problem, discrete: bool) -> Result<RiccatiSolution> {
     let k = 2 * n + m;
     let hs = DMatrix::from_fn(k, k, |r, c| h[(r, c)] * dfull[c] / dfull[r]);
     let js = DMatrix::from_fn(k, k, |r, c| j[(r, c)] * dfull[c] / dfull[r]);
-    // Compress to 2n×2n: the rows of Wᵀ-complement, W = the last m columns [B; −S; R].
+    // Compress to 2n×2n: W = the last m columns [B; −S; R] = Q [R_w; 0]; the last 2n rows of
+    // Qᵀ (H, J), columns (x, μ), are the pencil restricted to the constraint rows orthogonal to W.
     let (h2, j2) = if m == 0 {
         (hs, js)
     } else {
@@ -629,7 +654,7 @@ fn riccati(p: &Problem, discrete: bool) -> Result<RiccatiSolution> {
             graph_tol * smax
         )));
     }
-    // X' Ūᵀ... solve U11ᵀ X'ᵀ = U21ᵀ (no inverse formed).
+    // X' = U21 U11⁻¹ from the linear system U11ᵀ X'ᵀ = U21ᵀ (no inverse formed).
     let xt = u11.transpose().lu().solve(&u21.transpose()).ok_or(Error::Singular {
         what: "U11 of the stable deflating subspace".into(),
         rcond: smin / smax,
@@ -639,7 +664,7 @@ fn riccati(p: &Problem, discrete: bool) -> Result<RiccatiSolution> {
     let mut xs = x0;
     let (mut res, mut rel, mut ks) = ps.residual(&xs, discrete)?;
     for _ in 0..MAX_NEWTON {
-        if rel == 0.0 {
+        if rel <= NEWTON_DONE {
             break;
         }
         let ak_t = (&ps.a - &ps.b * &ks).transpose();
