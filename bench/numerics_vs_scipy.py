@@ -320,6 +320,7 @@ def main():
         b_s = b * t[:, None]
         extra.append({"id": "eig-" + pid, "kind": "eig", "domain": domain, "a": a_s})
         extra.append({"id": "place-" + pid, "kind": "place", "domain": domain, "a": a_s, "b": b_s, "poles": poles})
+        extra.append({"id": "placeu-" + pid, "kind": "place", "domain": domain, "a": a, "b": b, "poles": poles})
     ours = run_ours(ric + extra)
 
     print("Riccati designs (gain error vs scipy where both are stabilizing; residual of our X recomputed in numpy)")
@@ -385,29 +386,48 @@ def main():
             ew = max(ew, matched_error(got, ref))
         print(f"{dom:<5}{len(sel):>6}{ew:>12.1e}{nw:>18.1e}{bad:>14}")
     print()
-    print("Pole placement on the scaled (A_s, B_s); achieved poles = numpy eig of the unscaled A + B (F_s T)")
-    print(f"{'dom':<5}{'cases':>6}{'ours worst':>12}{'scipy worst':>13}{'ours refused':>14}{'scipy failed':>14}")
+    print("Pole placement on the scaled (A_s, B_s) and on the unscaled (A, B); achieved poles = numpy eig")
+    print("of the unscaled A + B (F_s T), resp. A + B F. Random pole sets on random plants with n up to 30")
+    print("and 1-3 inputs are often ill-conditioned (cond of the eigenvectors up to ~1e12), so the")
+    print("unscaled placement is the yardstick: 'well-cond.' are the cases it places to 1e-9.")
+    print(f"{'dom':<5}{'cases':>6}{'ours A_s':>10}{'ours A':>10}{'scipy A_s':>11}{'scipy A':>10}"
+          f"{'well-cond.':>11}{'ours A_s there':>16}{'ref A_s/A':>11}")
     for dom in ("c", "d"):
         sel = [p for p in plants if p[0] == dom]
-        ow = sw = 0.0
-        obad = sbad = 0
+        ow = uw = sw = suw = well_w = 0.0
+        obad = ubad = well = 0
         for _, pid, a, b, t, poles in sel:
             a_s = a * t[:, None] / t[None, :]
             b_s = b * t[:, None]
-            o = ours["place-" + pid]
+            o, u = ours["place-" + pid], ours["placeu-" + pid]
+            es = eu = None
             if o["ok"]:
-                f = np.array(o["f"]) * t[None, :]
-                ow = max(ow, matched_error(np.linalg.eigvals(a + b @ f), poles))
+                es = matched_error(np.linalg.eigvals(a + b @ (np.array(o["f"]) * t[None, :])), poles)
+                ow = max(ow, es)
             else:
                 obad += 1
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    ks = place_poles(a_s, b_s, poles).gain_matrix
-                sw = max(sw, matched_error(np.linalg.eigvals(a - b @ (ks * t[None, :])), poles))
-            except Exception:  # noqa: BLE001
-                sbad += 1
-        print(f"{dom:<5}{len(sel):>6}{ow:>12.1e}{sw:>13.1e}{obad:>14}{sbad:>14}")
+            if u["ok"]:
+                eu = matched_error(np.linalg.eigvals(a + b @ np.array(u["f"])), poles)
+                uw = max(uw, eu)
+            else:
+                ubad += 1
+            if eu is not None and eu <= 1e-9:
+                well += 1
+                well_w = max(well_w, es if es is not None else float("inf"))
+            for aa, bb, tt, which in ((a_s, b_s, t, "s"), (a, b, np.ones_like(t), "u")):
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        ks = place_poles(aa, bb, poles).gain_matrix
+                    e = matched_error(np.linalg.eigvals(a - b @ (ks * tt[None, :])), poles)
+                    if which == "s":
+                        sw = max(sw, e)
+                    else:
+                        suw = max(suw, e)
+                except Exception:  # noqa: BLE001
+                    pass
+        print(f"{dom:<5}{len(sel):>6}{ow:>10.1e}{uw:>10.1e}{sw:>11.1e}{suw:>10.1e}{well:>11}{well_w:>16.1e}"
+              f"{str(obad) + '/' + str(ubad):>11}")
     print()
     print("columns: gain err = worst ||K-K_scipy||/||K_scipy|| where both stabilizing; residual = worst of our X;")
     print("res/floor = over our residuals > 1e-12, the worst ratio to the residual of X perturbed by one")
