@@ -120,6 +120,20 @@ pub enum Rejection {
         mismatch: f64,
         limit: f64,
     },
+    /// The closed-loop poles computed from the interconnection differ from the designed ones
+    /// although the loop's block structure holds: the loop matrix is so non-normal (its norm
+    /// far above the size of its poles) that its poles cannot be verified in floating point —
+    /// and a controller implemented in floating point would not reliably have them either.
+    #[error(
+        "the closed-loop poles cannot be verified: the computed ones differ from eig(A + BF) ∪ eig(A + LC) by {mismatch:.3e} (relative; limit {limit:.0e}) although the loop's block structure holds to {structure:.1e}; the loop matrix has norm {loop_norm:.2e} against {size:.2e} for its poles, too non-normal for its poles to be trusted"
+    )]
+    UnverifiablePoles {
+        mismatch: f64,
+        structure: f64,
+        loop_norm: f64,
+        size: f64,
+        limit: f64,
+    },
     /// The blocking zero K(1) = 0 (K(0) = 0) does not hold to the tolerance.
     #[error("the blocking zero is not met: |K(1)| = {residual:.3e} (relative {relative:.3e}, limit {limit:.0e})")]
     BlockingResidual { residual: f64, relative: f64, limit: f64 },
@@ -220,21 +234,32 @@ pub fn assess(
     // routine resolves beyond about √ε, but the mean of the pair is well conditioned. And
     // backward, by the loop's block structure (the proof of Theorem 1), when the gains are
     // known.
-    let checks = [
-        (diag.pole_cluster_mismatch, "eig(A + BF) ∪ eig(A + LC)"),
-        (
-            diag.structure_residual,
-            "the block structure of the loop (16) (backward error relative to ‖A + BF‖, ‖A + LC‖)",
-        ),
-    ];
-    for (value, against) in checks {
-        if let Some(mismatch) = value.filter(|&m| !at_most(m, policy.max_pole_mismatch)) {
-            rej.push(Rejection::PoleMismatch {
-                against,
-                mismatch,
-                limit: policy.max_pole_mismatch,
-            });
-        }
+    let limit = policy.max_pole_mismatch;
+    let structure_ok = diag.structure_residual.is_some_and(|s| at_most(s, limit));
+    if let Some(s) = diag.structure_residual.filter(|&s| !at_most(s, limit)) {
+        rej.push(Rejection::PoleMismatch {
+            against: "the block structure of the loop (16) (backward error relative to ‖A + BF‖, ‖A + LC‖)",
+            mismatch: s,
+            limit,
+        });
+    }
+    if let Some(m) = diag.pole_cluster_mismatch.filter(|&m| !at_most(m, limit)) {
+        let size = diag.closed_loop_poles.iter().map(|p| p.norm()).fold(1.0, f64::max);
+        rej.push(if structure_ok {
+            Rejection::UnverifiablePoles {
+                mismatch: m,
+                structure: diag.structure_residual.unwrap_or(0.0),
+                loop_norm: diag.closed_loop_norm,
+                size,
+                limit,
+            }
+        } else {
+            Rejection::PoleMismatch {
+                against: "eig(A + BF) ∪ eig(A + LC)",
+                mismatch: m,
+                limit,
+            }
+        });
     }
     if policy.require_washout && !at_most(diag.blocking_residual_rel, policy.max_blocking_residual) {
         rej.push(Rejection::BlockingResidual {

@@ -40,6 +40,9 @@ pub struct Margins {
 pub struct Diagnostics {
     /// Eigenvalues of the closed-loop matrix A_c of (16), sorted.
     pub closed_loop_poles: Vec<C64>,
+    /// ‖A_c‖_F: against the size of A + BF and A + LC, how non-normal the loop is (a loop
+    /// matrix far larger than its poles has poles that rounding can move a long way).
+    pub closed_loop_norm: f64,
     /// eig(A + BF) ∪ eig(A + LC), when the gains are known.
     pub predicted_poles: Option<Vec<C64>>,
     /// Largest distance between the two pole sets after matching (a forward error: for a
@@ -165,6 +168,7 @@ pub fn diagnose(
     }
     let margins = margins(&resp, matches!(dom, Domain::Discrete(_)));
     Ok(Diagnostics {
+        closed_loop_norm: cl.a().norm(),
         closed_loop_poles,
         predicted_poles,
         pole_mismatch,

@@ -171,7 +171,8 @@ pub fn stabilizable_and_detectable(plant: &StateSpace) -> Result<()> {
 pub struct WashoutCheck {
     /// Definition 2/3 holds to [`WASHOUT_TOL`].
     pub is_washout: bool,
-    /// Reciprocal condition number of Â (continuous) or I − Â (discrete); 0 when singular.
+    /// Reciprocal condition number of Â (continuous) or I − Â (discrete), in the controller's
+    /// balanced coordinates ([`StateSpace::balanced`]); 0 when singular.
     pub rcond: f64,
     /// ‖K(1)‖₂ (‖K(0)‖₂): the spectral norm of the steady-state gain. It is also the distance
     /// to the set of washout controllers when only D̂ may change (D̂ − K(1) is washout).
@@ -186,10 +187,12 @@ pub fn check(controller: &StateSpace) -> Result<WashoutCheck> {
     let dom = controller.domain();
     let n = controller.nstates();
     let dh = controller.d();
+    // In the controller's balanced coordinates: a controller inherits the state scaling of
+    // the plant it was designed for, and the condition number of Â (I − Â) must not.
     let rc = if n == 0 {
         1.0
     } else {
-        linalg::rcond(&steady_state_matrix(controller.a(), dom))
+        linalg::rcond(&steady_state_matrix(controller.balanced().a(), dom))
     };
     let norm2 = |m: &DMatrix<f64>| linalg::singular_values(m).first().copied().unwrap_or(0.0);
     if n > 0 && rc < linalg::RCOND_MIN {
