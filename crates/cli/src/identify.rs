@@ -1,8 +1,12 @@
 //! `washout identify DATA.csv… --input NAME… --output NAME… [--order N] -o MODEL.json`
 //!
 //! Two streaming passes over the files (memory independent of their length): the first
-//! accumulates the stacked covariance and identifies, the second validates. Writes the model
-//! JSON (with `k` and `noise_cov`), a text report and a plot of measured vs predicted output.
+//! accumulates the square-root factor of the stacked window data and identifies, the second
+//! validates. Without `--past` the past horizon is chosen so that ρ(A − KC)^p < 0.02, from the
+//! factor of the first pass when the chosen past fits in it, else with one more pass (see
+//! `washout_ident::subspace::identify_auto_past`). Writes the model JSON (with `k` and
+//! `noise_cov`), a text report (with the condition numbers of the regressions and ρ^p) and a
+//! plot of measured vs predicted output.
 
 use crate::fail::Failure;
 use crate::files;
@@ -12,7 +16,7 @@ use std::path::{Path, PathBuf};
 use washout_core::format::ModelFile;
 use washout_ident::cov::Accumulator;
 use washout_ident::csvio::CsvStream;
-use washout_ident::subspace::{self, Method, Options};
+use washout_ident::subspace::{self, AutoPast, Method, Options};
 use washout_ident::validate::{Validation, Validator};
 use washout_ident::IdentError;
 
@@ -38,7 +42,8 @@ pub struct IdentifyArgs {
     /// Model order; without it the order is chosen from the canonical correlations.
     #[arg(long)]
     pub order: Option<usize>,
-    /// Past horizon (also the ARX order); default from the data size.
+    /// Past horizon (also the ARX order); default: chosen so that rho(A - KC)^past < 0.02,
+    /// within what the data size allows.
     #[arg(long)]
     pub past: Option<usize>,
     /// Future horizon; default from the data size.
@@ -214,13 +219,36 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
         estimate_rows(&args.data)?
     };
     let (p, f) = subspace::horizons(samples.max(1), m, r, &opts).map_err(ident)?;
-    let names = args.outputs.iter().chain(&args.inputs).cloned().collect();
-    let mut acc = Accumulator::new(m, r, p, f, names).map_err(ident)?;
+    let names: Vec<String> = args.outputs.iter().chain(&args.inputs).cloned().collect();
+    let build = if args.past.is_some() {
+        p
+    } else {
+        subspace::auto_build_past(samples, m, r, p, f)
+    };
+    let mut acc = Accumulator::new(m, r, build, f, names.clone()).map_err(ident)?;
     let dt_found = stream(&args, &mut acc)?;
     let dt = args.dt.or(dt_found).unwrap_or(1.0);
-    let cov = acc.finish().map_err(ident)?;
-    let excitation = input_excitation(&cov);
-    let id = subspace::identify_cov(&cov, dt, &opts).map_err(ident)?;
+    let mut cov = acc.finish().map_err(ident)?;
+    let id = if args.past.is_some() {
+        subspace::identify_cov(&cov, dt, &opts).map_err(ident)?
+    } else {
+        let limit = subspace::past_limit(cov.samples, m, r, f);
+        match subspace::identify_auto_past(&cov, dt, &opts, p, limit, Vec::new(), true).map_err(ident)? {
+            AutoPast::Done(id) => *id,
+            AutoPast::NeedPast { build, first, id } => {
+                // One more pass, with the factor for the chosen past.
+                let mut acc = Accumulator::new(m, r, build, f, names).map_err(ident)?;
+                stream(&args, &mut acc)?;
+                cov = acc.finish().map_err(ident)?;
+                match subspace::identify_auto_past(&cov, dt, &opts, first, limit, id.past_choice.tried, false)
+                    .map_err(ident)?
+                {
+                    AutoPast::Done(id) | AutoPast::NeedPast { id, .. } => *id,
+                }
+            }
+        }
+    };
+    let excitation = input_excitation(&cov.with_past(id.past).map_err(ident)?);
     // Validation pass.
     let mut val = Validator::new(&id.model, &id.k, id.means.clone(), args.lags, 500).map_err(ident)?;
     val.expect_samples(cov.samples);
@@ -247,17 +275,19 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
 }
 
 /// Reciprocal condition of the input-only block of the window covariance (order p + f): small
-/// means the input is not persistently exciting of that order.
-fn input_excitation(cov: &washout_ident::cov::StackCovariance) -> Option<f64> {
+/// means the input is not persistently exciting of that order. From the square-root data of
+/// the input columns, R Sᵀ: rcond(S Φ Sᵀ) = rcond(R Sᵀ)².
+fn input_excitation(cov: &washout_ident::cov::StackFactor) -> Option<f64> {
     if cov.r == 0 {
         return None;
     }
-    let rows: Vec<usize> = (-(cov.past as isize)..cov.future as isize)
+    let cols: Vec<usize> = (-(cov.past as isize)..cov.future as isize)
         .flat_map(|o| (cov.m..cov.d()).map(move |c| (o, c)))
         .map(|(o, c)| cov.index(o, c))
         .collect();
-    let sub = nalgebra::DMatrix::from_fn(rows.len(), rows.len(), |i, j| cov.phi[(rows[i], rows[j])]);
-    Some(washout_core::linalg::rcond(&sub))
+    let q = cov.factor.nrows();
+    let sub = nalgebra::DMatrix::from_fn(q, cols.len(), |i, j| cov.factor[(i, cols[j])]);
+    Some(washout_core::linalg::rcond(&sub).powi(2))
 }
 
 fn report(
@@ -266,7 +296,7 @@ fn report(
     v: &Validation,
     excitation: Option<f64>,
     dt: f64,
-    cov: &washout_ident::cov::StackCovariance,
+    cov: &washout_ident::cov::StackFactor,
 ) -> String {
     let mut o = String::new();
     let method = match id.method {
@@ -297,6 +327,15 @@ fn report(
         .collect();
     let _ = writeln!(o, "canonical correlations: {}", cc.join(", "));
     let _ = writeln!(o, "order: {} — {}", id.order, id.order_choice.explanation);
+    let _ = writeln!(o, "past: {}", id.past_choice.explanation);
+    let c = &id.conditioning;
+    let _ = writeln!(
+        o,
+        "conditioning (square-root form): regression data condition number {:.2e} (the normal equations would have {:.2e}); past data of the canonical correlations {:.2e}",
+        c.regression,
+        c.regression * c.regression,
+        c.past
+    );
     if let Some(rc) = excitation {
         if rc < 1e-8 {
             let _ = writeln!(o, "warning: the input is not persistently exciting of order {} (rcond of its covariance {rc:.1e}); the estimate may be unreliable", id.past + id.future);

@@ -1,39 +1,59 @@
-//! The stacked past/future covariance, accumulated in one streaming pass.
+//! The stacked past/future data in square-root form, accumulated in one streaming pass.
 //!
-//! Every method of this crate needs only Φ = Σ_k W(k) W(k)ᵀ, where the window
-//! W(k) = [w(k−p); …; w(k−1); w(k); …; w(k+f−1)], w = [y; u], runs over k = p … N−f of each
-//! experiment (p past, f future samples; L = p + f blocks of d = m + r channels).
+//! Every method of this crate works with the windows
+//! W(k) = [w(k); w(k+1); …; w(k+f−1); w(k−1); w(k−2); …; w(k−p)], w = [y; u], k = p … N−f of
+//! each experiment (p past, f future samples; L = p + f blocks of d = m + r channels; the
+//! future blocks first, then the past in order of increasing lag, so that the leading columns
+//! are the windows of every shorter past, see [`StackFactor::with_past`]). The data matrix
+//! 𝒲 has one row W(k)ᵀ per window. Its Gram matrix Φ = 𝒲ᵀ𝒲 (the stacked covariance, up to
+//! the factor 1/windows) is **not** formed: the accumulator keeps the upper-triangular factor
+//! R of the QR factorization 𝒲 = Q R (so RᵀR = Φ), and every regression and canonical
+//! correlation is computed from R's columns ([`crate::arx`], [`crate::subspace`]). Forming Φ
+//! would square the condition number of every regression (κ(Φ) = κ(R)²): on closed-loop
+//! records where the input is nearly a function of past outputs, κ(R) ~ 1e6–1e8 is harmless
+//! while κ(Φ) ~ 1e12–1e16 leaves few or no correct digits.
 //!
-//! Block (i, j) of Φ is a lagged sum Σ_t w(t) w(t+ℓ)ᵀ, ℓ = j − i, over a window of t that is
-//! the full range less at most L samples at each end. So the accumulator keeps, per sample,
-//! only the L lagged products of the new sample with the L−1 before it (L·d² multiply–adds),
-//! plus copies of the first and the last L samples; the exact window edges are removed when an
-//! experiment ends. Memory is O(L·d²), independent of N.
+//! Streaming: window rows are collected in a block of [`BLOCK_ROWS`] rows and the factor is
+//! re-triangularized with the block, [R; block] → R (a structured Householder update,
+//! [`crate::qrupdate`]). Stored: the factor ((L·d+1)², with the constant column below), one
+//! block of rows, the last L samples, and per-channel sums; memory is O((L·d)²), independent
+//! of N, and each sample costs ≈ 2 (L·d)² flops.
 //!
-//! Numerics: samples are shifted by the experiment's first sample before accumulating (so
-//! that a large operating point does not cancel digits), partial sums are added into the
-//! totals every 4096 samples (rounding grows with √(N/4096)·4096 rather than N), each
-//! experiment is centered on its own mean (the unknown operating point ỹ is a constant offset,
-//! and experiments may have different ones), and the result is scaled so that every channel
-//! has unit RMS.
+//! Centering on each experiment's own mean (the unknown operating point ỹ is a constant
+//! offset, and experiments may have different ones), without a second pass: each row is
+//! [1, W(k)ᵀ] (samples shifted by the experiment's first sample, so that a large operating
+//! point does not cancel digits). Householder QR of [𝟙 𝒲] gives R = [√n_w, sᵀ; 0, R₂₂] where
+//! R₂₂ is the factor of 𝒲 centered on its column means m_w = s/√n_w (the first reflection
+//! removes the mean; no subtraction of large sums). The experiment mean μ over all its
+//! samples differs from m_w by the window edges, and
+//! Σ (W − μ)(W − μ)ᵀ = R₂₂ᵀR₂₂ + n_w (m_w − μ)(m_w − μ)ᵀ, so one more row √n_w (m_w − μ)ᵀ is
+//! added to R₂₂ by the same update; the experiment's factor is then merged into the total
+//! one (another update). Finally the columns are scaled so that every channel has unit RMS
+//! (a column scaling keeps R triangular). The result has exactly the Gram matrix of the
+//! earlier covariance accumulator: centered per experiment, pooled RMS scaling.
 
 use crate::error::{IdentError, Result};
 use crate::history::History;
+use crate::qrupdate;
 use nalgebra::DMatrix;
 
-const BLOCK: usize = 4096;
+/// Rows per block update: large enough that the update runs as matrix products, small enough
+/// that the block stays in cache.
+pub const BLOCK_ROWS: usize = 256;
 
-/// The result of the accumulation: centered, scaled Φ and what is needed to undo the scaling.
+/// The result of the accumulation: the triangular factor of the centered, scaled window data
+/// and what is needed to undo the scaling.
 #[derive(Debug, Clone)]
-pub struct StackCovariance {
+pub struct StackFactor {
     /// Outputs m, inputs r, past p, future f.
     pub m: usize,
     pub r: usize,
     pub past: usize,
     pub future: usize,
-    /// Σ over windows of W Wᵀ, of the centered data scaled to unit RMS, (L·d)×(L·d).
-    pub phi: DMatrix<f64>,
-    /// Number of windows summed (over all experiments).
+    /// Upper-triangular R, (L·d)×(L·d), with RᵀR = Σ over windows of W Wᵀ of the centered data
+    /// scaled to unit RMS; columns in the window order of [`StackFactor::index`].
+    pub factor: DMatrix<f64>,
+    /// Number of windows (rows of the data matrix, over all experiments).
     pub windows: usize,
     /// Number of samples (over all experiments).
     pub samples: usize,
@@ -43,7 +63,7 @@ pub struct StackCovariance {
     pub means: Vec<Vec<f64>>,
 }
 
-impl StackCovariance {
+impl StackFactor {
     /// Channels per sample, d = m + r.
     pub fn d(&self) -> usize {
         self.m + self.r
@@ -52,13 +72,51 @@ impl StackCovariance {
     pub fn blocks(&self) -> usize {
         self.past + self.future
     }
-    /// Row of channel `c` (0..d) at time offset `o` (−p ≤ o < f) in the window vector.
+    /// Column of channel `c` (0..d) at time offset `o` (−p ≤ o < f) in the window vector.
     pub fn index(&self, o: isize, c: usize) -> usize {
-        ((o + self.past as isize) as usize) * self.d() + c
+        column(self.past, self.future, self.d(), o, c)
+    }
+    /// The factor of the windows with a shorter past `p` (≤ `self.past`): the leading
+    /// (p + f)·d block of R (the columns of the shorter window come first), over the same
+    /// windows k = `self.past` … N − f.
+    pub fn with_past(&self, p: usize) -> Result<StackFactor> {
+        if p == 0 || p > self.past {
+            return Err(IdentError::Settings(format!(
+                "past {p} is not between 1 and the {} the data were accumulated for",
+                self.past
+            )));
+        }
+        let q = (p + self.future) * self.d();
+        Ok(StackFactor {
+            past: p,
+            factor: self.factor.view((0, 0), (q, q)).into_owned(),
+            scale: self.scale.clone(),
+            means: self.means.clone(),
+            ..*self
+        })
+    }
+    /// Φ = RᵀR, formed explicitly — for tests and diagnostics only (the estimators never use
+    /// it: it has the squared condition number).
+    pub fn gram(&self) -> DMatrix<f64> {
+        self.factor.tr_mul(&self.factor)
+    }
+    /// The square-root data of a linear map M of the window: R Mᵀ, whose Gram is M Φ Mᵀ.
+    pub fn data(&self, map: &DMatrix<f64>) -> DMatrix<f64> {
+        &self.factor * map.transpose()
     }
 }
 
-/// One-pass accumulator of [`StackCovariance`]; push samples, end experiments, finish.
+/// Column of (offset o, channel c) in the window order: future blocks o = 0…f−1 first, then
+/// the past blocks o = −1, −2, …, −p.
+fn column(_past: usize, future: usize, d: usize, o: isize, c: usize) -> usize {
+    if o >= 0 {
+        o as usize * d + c
+    } else {
+        (future + (-o) as usize - 1) * d + c
+    }
+}
+
+/// One-pass accumulator of [`StackFactor`]; push samples, end experiments, finish.
 #[derive(Debug, Clone)]
 pub struct Accumulator {
     m: usize,
@@ -71,21 +129,28 @@ pub struct Accumulator {
     // Current experiment.
     t: usize,
     shift: Vec<f64>,
-    head: Vec<f64>,
+    w: Vec<f64>,
     /// The last L samples, newest first per channel.
     hist: History,
-    g_part: Vec<f64>,
-    g: Vec<f64>,
+    /// Block of window rows [1, W(k)ᵀ] not yet in the factor (column-major).
+    block: DMatrix<f64>,
+    filled: usize,
+    /// Factor of [𝟙 𝒲] of the current experiment, (q+1)×(q+1).
+    raug: DMatrix<f64>,
     s_part: Vec<f64>,
     s: Vec<f64>,
-    w: Vec<f64>,
+    ss_part: Vec<f64>,
+    ss: Vec<f64>,
     // Totals over experiments.
-    phi: DMatrix<f64>,
+    total: DMatrix<f64>,
     windows: usize,
     samples: usize,
     sumsq: Vec<f64>,
     means: Vec<Vec<f64>>,
 }
+
+/// Samples between additions of the partial sums into the totals.
+const FLUSH: usize = 4096;
 
 impl Accumulator {
     /// Accumulator for m outputs, r inputs, past and future horizons. `names` are the channel
@@ -104,6 +169,7 @@ impl Accumulator {
         }
         let d = m + r;
         let l = past + future;
+        let q = l * d;
         Ok(Accumulator {
             m,
             r,
@@ -114,14 +180,16 @@ impl Accumulator {
             names,
             t: 0,
             shift: vec![0.0; d],
-            head: vec![0.0; l * d],
+            w: vec![0.0; d],
             hist: History::new(d, l),
-            g_part: vec![0.0; l * d * d],
-            g: vec![0.0; l * d * d],
+            block: DMatrix::zeros(BLOCK_ROWS, q + 1),
+            filled: 0,
+            raug: DMatrix::zeros(q + 1, q + 1),
             s_part: vec![0.0; d],
             s: vec![0.0; d],
-            w: vec![0.0; d],
-            phi: DMatrix::zeros(l * d, l * d),
+            ss_part: vec![0.0; d],
+            ss: vec![0.0; d],
+            total: DMatrix::zeros(q, q),
             windows: 0,
             samples: 0,
             sumsq: vec![0.0; d],
@@ -132,6 +200,12 @@ impl Accumulator {
     /// Samples needed per experiment: one window, L = p + f.
     pub fn min_samples(&self) -> usize {
         self.l
+    }
+
+    /// Numbers stored (factors, row block, sample history, sums): depends on the horizons and
+    /// channels only, never on the number of samples pushed.
+    pub fn stored_len(&self) -> usize {
+        self.block.len() + self.raug.len() + self.total.len() + self.hist.stored_len() + 6 * self.d
     }
 
     /// Adds one sample (outputs y, inputs u) to the current experiment.
@@ -146,6 +220,7 @@ impl Accumulator {
             )));
         }
         let d = self.d;
+        let w = &mut self.w;
         for (c, v) in y.iter().chain(u).enumerate() {
             if !v.is_finite() {
                 return Err(IdentError::NonFinite {
@@ -156,55 +231,52 @@ impl Accumulator {
             if self.t == 0 {
                 self.shift[c] = *v;
             }
-            self.w[c] = v - self.shift[c];
+            w[c] = v - self.shift[c];
         }
-        if self.t < self.l {
-            self.head[self.t * d..(self.t + 1) * d].copy_from_slice(&self.w);
-        }
-        self.hist.push(&self.w);
-        // G(ℓ) += w(t − ℓ) w(t)ᵀ for ℓ < L: for each channel pair an axpy over the lags.
-        let l = self.l;
-        for a in 0..d {
-            let ha = self.hist.recent(a);
-            let lags = ha.len();
-            for b in 0..d {
-                let wb = self.w[b];
-                let g = &mut self.g_part[(a * d + b) * l..(a * d + b) * l + lags];
-                for (gv, hv) in g.iter_mut().zip(ha) {
-                    *gv += hv * wb;
-                }
-            }
-        }
-        for (sp, w) in self.s_part.iter_mut().zip(&self.w) {
-            *sp += w;
+        self.hist.push(w);
+        for ((sp, ssp), wc) in self.s_part.iter_mut().zip(self.ss_part.iter_mut()).zip(&self.w) {
+            *sp += wc;
+            *ssp += wc * wc;
         }
         self.t += 1;
-        if self.t % BLOCK == 0 {
-            self.flush();
+        if self.t % FLUSH == 0 {
+            self.flush_sums();
+        }
+        if self.t >= self.l {
+            // The window whose newest sample is this one: k = t − f (0-based, t samples seen).
+            let (f, p, row) = (self.future, self.past, self.filled);
+            self.block[(row, 0)] = 1.0;
+            for c in 0..d {
+                let rc = self.hist.recent(c);
+                for o in 0..f {
+                    self.block[(row, 1 + o * d + c)] = rc[f - 1 - o];
+                }
+                for i in 1..=p {
+                    self.block[(row, 1 + (f + i - 1) * d + c)] = rc[f - 1 + i];
+                }
+            }
+            self.filled += 1;
+            if self.filled == BLOCK_ROWS {
+                self.flush_block();
+            }
         }
         Ok(())
     }
 
-    fn flush(&mut self) {
-        for (g, p) in self.g.iter_mut().zip(self.g_part.iter_mut()) {
-            *g += *p;
+    fn flush_sums(&mut self) {
+        for (s, p) in self.s.iter_mut().zip(self.s_part.iter_mut()) {
+            *s += *p;
             *p = 0.0;
         }
-        for (s, p) in self.s.iter_mut().zip(self.s_part.iter_mut()) {
+        for (s, p) in self.ss.iter_mut().zip(self.ss_part.iter_mut()) {
             *s += *p;
             *p = 0.0;
         }
     }
 
-    /// Channel `c` of sample `t` (shifted) of the current experiment, from the head copy or
-    /// the newest-first history (which holds the last L samples).
-    fn sample(&self, t: usize, c: usize) -> f64 {
-        if t < self.l {
-            self.head[t * self.d + c]
-        } else {
-            debug_assert!(t + self.l >= self.t, "sample {t} is no longer buffered");
-            self.hist.recent(c)[self.t - 1 - t]
-        }
+    fn flush_block(&mut self) {
+        qrupdate::update(&mut self.raug, &mut self.block, self.filled);
+        self.filled = 0;
     }
 
     /// Ends the current experiment: its windows are added to the totals and the next sample
@@ -224,51 +296,23 @@ impl Accumulator {
                 ),
             });
         }
-        self.flush();
+        self.flush_sums();
+        self.flush_block();
+        let q = l * d;
         let nw = tn - l + 1;
         let mu: Vec<f64> = self.s.iter().map(|s| s / tn as f64).collect();
-        // Window sums S_i = Σ_{t=i}^{i+nw−1} w(t) for each block i.
-        let mut sw = vec![vec![0.0; d]; l];
-        for (i, swi) in sw.iter_mut().enumerate() {
-            swi.copy_from_slice(&self.s);
-            for t in (0..i).chain(i + nw..tn) {
-                for (c, v) in swi.iter_mut().enumerate() {
-                    *v -= self.sample(t, c);
-                }
-            }
-        }
-        // Blocks (i, j), j ≥ i: G(ℓ) minus the head t < i and the tail t > i + nw − 1.
-        let mut blk = DMatrix::<f64>::zeros(d, d);
-        for i in 0..l {
-            for j in i..l {
-                let lag = j - i;
-                for a in 0..d {
-                    for b in 0..d {
-                        blk[(a, b)] = self.g[(a * d + b) * l + lag];
-                    }
-                }
-                for t in (0..i).chain(i + nw..tn - lag) {
-                    for a in 0..d {
-                        let x = self.sample(t, a);
-                        for b in 0..d {
-                            blk[(a, b)] -= x * self.sample(t + lag, b);
-                        }
-                    }
-                }
-                // Center: Σ (w_i − μ)(w_j − μ)ᵀ = Σ w_i w_jᵀ − μ S_jᵀ − S_i μᵀ + nw μ μᵀ.
-                for a in 0..d {
-                    for b in 0..d {
-                        let v = blk[(a, b)] - mu[a] * sw[j][b] - sw[i][a] * mu[b] + nw as f64 * mu[a] * mu[b];
-                        self.phi[(i * d + a, j * d + b)] += v;
-                        if j != i {
-                            self.phi[(j * d + b, i * d + a)] += v;
-                        }
-                    }
-                }
-            }
-        }
+        // R₂₂ (centered on the window-column means m_w), plus the row √n_w (m_w − μ)ᵀ.
+        let r00 = self.raug[(0, 0)];
+        let mut rc = self.raug.view((1, 1), (q, q)).into_owned();
+        let mut row = DMatrix::<f64>::from_fn(1, q, |_, j| {
+            let mw = self.raug[(0, 1 + j)] / r00;
+            (nw as f64).sqrt() * (mw - mu[j % d])
+        });
+        qrupdate::update(&mut rc, &mut row, 1);
+        // Merge into the total factor (the strict lower part of rc is zero by construction).
+        qrupdate::update(&mut self.total, &mut rc, q);
         for (c, mc) in mu.iter().enumerate() {
-            self.sumsq[c] += self.g[(c * d + c) * l] - tn as f64 * mc * mc;
+            self.sumsq[c] += self.ss[c] - tn as f64 * mc * mc;
         }
         self.means
             .push(mu.iter().zip(&self.shift).map(|(m, s)| m + s).collect());
@@ -277,13 +321,14 @@ impl Accumulator {
         // Reset the experiment state.
         self.t = 0;
         self.hist.clear();
-        self.g.iter_mut().chain(self.g_part.iter_mut()).for_each(|v| *v = 0.0);
+        self.raug.fill(0.0);
         self.s.iter_mut().chain(self.s_part.iter_mut()).for_each(|v| *v = 0.0);
+        self.ss.iter_mut().chain(self.ss_part.iter_mut()).for_each(|v| *v = 0.0);
         Ok(())
     }
 
-    /// Ends the last experiment and returns the scaled covariance.
-    pub fn finish(mut self) -> Result<StackCovariance> {
+    /// Ends the last experiment and returns the scaled factor.
+    pub fn finish(mut self) -> Result<StackFactor> {
         self.end_experiment()?;
         if self.windows == 0 {
             return Err(IdentError::TooShort {
@@ -301,15 +346,23 @@ impl Accumulator {
             }
             scale.push(rms);
         }
-        let (d, l) = (self.d, self.l);
-        let inv: Vec<f64> = (0..l * d).map(|k| 1.0 / scale[k % d]).collect();
-        let phi = DMatrix::from_fn(l * d, l * d, |i, j| self.phi[(i, j)] * inv[i] * inv[j]);
-        Ok(StackCovariance {
+        let (d, q) = (self.d, self.l * self.d);
+        let mut factor = self.total;
+        for j in 0..q {
+            let s = 1.0 / scale[j % d];
+            for i in 0..=j {
+                factor[(i, j)] *= s;
+            }
+            for i in j + 1..q {
+                factor[(i, j)] = 0.0;
+            }
+        }
+        Ok(StackFactor {
             m: self.m,
             r: self.r,
             past: self.past,
             future: self.future,
-            phi,
+            factor,
             windows: self.windows,
             samples: self.samples,
             scale,
@@ -318,8 +371,8 @@ impl Accumulator {
     }
 }
 
-/// Accumulates the covariance of in-memory experiments.
-pub fn accumulate(data: &[crate::IoData], past: usize, future: usize) -> Result<StackCovariance> {
+/// Accumulates the factor of in-memory experiments.
+pub fn accumulate(data: &[crate::IoData], past: usize, future: usize) -> Result<StackFactor> {
     let (m, r, _) = crate::data::common_shape(data)?;
     let names = data[0]
         .output_names
@@ -349,24 +402,36 @@ mod tests {
     use super::*;
     use crate::IoData;
 
-    /// The streamed Φ equals the direct sum over explicitly built windows of the centered,
-    /// scaled data (two experiments with different offsets, one long enough to flush).
-    #[test]
-    fn streamed_equals_direct() {
-        let (p, f) = (3, 2);
-        let mk = |n: usize, off: f64, seed: f64| {
-            let y = DMatrix::from_fn(n, 2, |k, j| off + ((k as f64 * 0.37 + seed + j as f64).sin() * 3.0));
-            let u = DMatrix::from_fn(n, 1, |k, _| (k as f64 * 1.3 + seed).cos() + 0.1 * (k % 7) as f64);
-            IoData::new(u, y, 0.1).unwrap()
+    /// Sinusoids plus LCG noise (full rank windows), with an offset on the outputs.
+    fn record(n: usize, off: f64, seed: f64) -> IoData {
+        let mut s = (seed * 1e3) as u64 + 1;
+        let mut rnd = move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
-        let data = [mk(9000, 5.0, 0.2), mk(11, -2.0, 1.0)];
-        let cov = accumulate(&data, p, f).unwrap();
-        let (d, l) = (3, p + f);
-        // Direct: center per experiment, scale by the pooled RMS, sum the windows.
+        let y = DMatrix::from_fn(n, 2, |k, j| {
+            off + ((k as f64 * 0.37 + seed + j as f64).sin() * 3.0) + rnd()
+        });
+        let u = DMatrix::from_fn(n, 1, |k, _| {
+            (k as f64 * 1.3 + seed).cos() + 0.1 * (k % 7) as f64 + rnd()
+        });
+        IoData::new(u, y, 0.1).unwrap()
+    }
+
+    /// The explicit data matrix of the windows (centered per experiment on the mean of all its
+    /// samples, scaled by the pooled RMS), built independently of the accumulator: one row per
+    /// window k = p … N−f, column (o, c) at `index(o, c)`.
+    fn explicit(
+        data: &[IoData],
+        p: usize,
+        f: usize,
+        idx: impl Fn(isize, usize) -> usize,
+    ) -> (DMatrix<f64>, Vec<Vec<f64>>, Vec<f64>) {
+        let d = 3;
         let mut sumsq = [0.0; 3];
         let mut centered = Vec::new();
         let mut means = Vec::new();
-        for e in &data {
+        for e in data {
             let w = DMatrix::from_fn(e.len(), d, |k, c| if c < 2 { e.y[(k, c)] } else { e.u[(k, 0)] });
             let mu: Vec<f64> = (0..d).map(|c| w.column(c).mean()).collect();
             let wc = DMatrix::from_fn(e.len(), d, |k, c| w[(k, c)] - mu[c]);
@@ -378,26 +443,100 @@ mod tests {
         }
         let n: usize = data.iter().map(|e| e.len()).sum();
         let sc: Vec<f64> = sumsq.iter().map(|s| (s / n as f64).sqrt()).collect();
-        let mut phi = DMatrix::<f64>::zeros(l * d, l * d);
+        let rows: usize = centered.iter().map(|wc| wc.nrows() + 1 - p - f).sum();
+        let mut big = DMatrix::<f64>::zeros(rows, (p + f) * d);
+        let mut row = 0;
         for wc in &centered {
             for k in p..=wc.nrows() - f {
-                let win = nalgebra::DVector::from_fn(l * d, |i, _| wc[(k - p + i / d, i % d)] / sc[i % d]);
-                phi += &win * win.transpose();
+                for o in -(p as isize)..f as isize {
+                    for c in 0..d {
+                        big[(row, idx(o, c))] = wc[((k as isize + o) as usize, c)] / sc[c];
+                    }
+                }
+                row += 1;
             }
         }
-        let err = (&phi - &cov.phi).norm() / phi.norm();
-        assert!(err < 1e-12, "relative difference {err:.3e}");
-        assert_eq!(cov.windows, 9000 - l + 1 + 11 - l + 1);
+        (big, means, sc)
+    }
+
+    /// The streamed factor is the R of the explicitly built data matrix (two experiments with
+    /// different offsets, one long enough for many block updates, one shorter than a block):
+    /// its Gram matrix equals 𝒲ᵀ𝒲 and R equals nalgebra's QR of 𝒲 up to the signs of its rows.
+    #[test]
+    fn streamed_factor_is_the_qr_of_the_window_data() {
+        let (p, f) = (3, 2);
+        let data = [record(9000, 5.0, 0.2), record(11, -2.0, 1.0)];
+        let fac = accumulate(&data, p, f).unwrap();
+        let (big, means, sc) = explicit(&data, p, f, |o, c| fac.index(o, c));
+        let phi = big.tr_mul(&big);
+        let err = (&phi - fac.gram()).norm() / phi.norm();
+        assert!(err < 1e-12, "relative difference of the Gram matrices {err:.3e}");
+        let want = big.clone().qr().r();
+        let q = fac.factor.nrows();
+        for i in 0..q {
+            let s = want[(i, i)].signum() * fac.factor[(i, i)].signum();
+            for j in 0..q {
+                let diff = (s * fac.factor[(i, j)] - want[(i, j)]).abs();
+                assert!(
+                    diff < 1e-9 * want[(0, 0)].abs(),
+                    "R[{i},{j}]: {} vs {}",
+                    fac.factor[(i, j)],
+                    want[(i, j)]
+                );
+            }
+        }
+        assert_eq!(fac.windows, 9000 - (p + f) + 1 + 11 - (p + f) + 1);
+        assert_eq!(big.nrows(), fac.windows);
         // Each experiment's own means, channels [y; u].
-        for (got, want) in cov.means.iter().zip(&means) {
+        assert_eq!(fac.means.len(), 2);
+        for (got, want) in fac.means.iter().zip(&means) {
             for (a, b) in got.iter().zip(want) {
                 assert!((a - b).abs() < 1e-12 * (1.0 + b.abs()), "mean {a} vs {b}");
             }
         }
-        assert_eq!(cov.means.len(), 2);
-        for (a, b) in cov.scale.iter().zip(&sc) {
+        for (a, b) in fac.scale.iter().zip(&sc) {
             assert!((a - b).abs() < 1e-12 * b);
         }
+        // The shorter past is the leading block: the factor of the windows with past 1 (over
+        // the same windows k = 3 …).
+        let short = fac.with_past(1).unwrap();
+        // Columns of the short window in its own order (offsets 0, 1, −1), located in 𝒲.
+        let offsets: Vec<(isize, usize)> = [0isize, 1, -1]
+            .iter()
+            .flat_map(|&o| (0..3).map(move |c| (o, c)))
+            .collect();
+        for (j, &(o, c)) in offsets.iter().enumerate() {
+            assert_eq!(short.index(o, c), j);
+        }
+        let sub = DMatrix::from_fn(big.nrows(), offsets.len(), |i, j| {
+            big[(i, fac.index(offsets[j].0, offsets[j].1))]
+        });
+        let want = sub.tr_mul(&sub);
+        let err = (&want - short.gram()).norm() / want.norm();
+        assert!(err < 1e-12, "with_past: {err:.3e}");
+    }
+
+    /// Memory independent of N: the accumulator stores the same numbers after 1e3 and 1e5
+    /// samples, and the factor is (L·d)×(L·d) whatever N.
+    #[test]
+    fn storage_does_not_grow_with_the_data() {
+        let names = vec!["y1".into(), "y2".into(), "u".into()];
+        let mut sizes = Vec::new();
+        for n in [1000usize, 100_000] {
+            let mut acc = Accumulator::new(2, 1, 6, 4, names.clone()).unwrap();
+            let before = acc.stored_len();
+            for k in 0..n {
+                let t = k as f64;
+                acc.push(&[(0.3 * t).sin(), (0.11 * t).cos()], &[((k * 7919) % 13) as f64])
+                    .unwrap();
+            }
+            assert_eq!(acc.stored_len(), before, "storage grew while pushing {n} samples");
+            sizes.push(before);
+            let fac = acc.finish().unwrap();
+            assert_eq!(fac.factor.shape(), (30, 30));
+            assert_eq!(fac.windows, n - 9);
+        }
+        assert_eq!(sizes[0], sizes[1]);
     }
 
     #[test]

@@ -24,6 +24,11 @@ impl History {
         }
     }
 
+    /// Numbers stored (independent of how many samples were pushed).
+    pub(crate) fn stored_len(&self) -> usize {
+        self.buf.len()
+    }
+
     /// Forgets everything (a new experiment).
     pub(crate) fn clear(&mut self) {
         self.idx = self.len + SLACK;

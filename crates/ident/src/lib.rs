@@ -25,6 +25,7 @@ pub mod csvio;
 pub mod data;
 pub mod error;
 mod history;
+pub mod qrupdate;
 pub mod subspace;
 pub mod validate;
 

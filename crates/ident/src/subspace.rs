@@ -21,7 +21,7 @@
 //! direct term makes a free D biased).
 
 use crate::arx::{self, least_squares, past_rows, selector, u_rows, y_rows};
-use crate::cov::{self, StackCovariance};
+use crate::cov::{self, StackFactor};
 use crate::data::{common_shape, IoData};
 use crate::error::{IdentError, Result};
 use nalgebra::DMatrix;
@@ -104,6 +104,10 @@ pub struct Identified {
     pub windows: usize,
     /// Is the predictor A − K C stable (the assumption of SSARX)?
     pub predictor_stable: bool,
+    /// Condition numbers of the regressions (square-root data).
+    pub conditioning: Conditioning,
+    /// How the past was chosen, ρ(A − KC) and ρ^p.
+    pub past_choice: PastChoice,
 }
 
 /// Default horizons: f = max(2n, 10) (n the order if given, else `max_order`/2), p = 2f, both
@@ -120,7 +124,7 @@ pub fn default_horizons(
     let fmin = n.div_ceil(m) + 1;
     let mut f = (2 * n).max(10).max(fmin);
     let mut p = 2 * f;
-    let need = |p: usize, f: usize| 10 * p * (m + r) + p + f;
+    let need = |p: usize, f: usize| samples_needed(p, f, m, r);
     while samples < need(p, f) && p > f.max(fmin) {
         f = (f / 2).max(fmin);
         p = (p / 2).max(f);
@@ -135,13 +139,28 @@ pub fn default_horizons(
     Ok((p, f))
 }
 
-/// Identifies from in-memory experiments (accumulates the covariance, then [`identify_cov`]).
+/// Identifies from in-memory experiments: accumulates the factor, then [`identify_cov`]; without
+/// `opts.past`, the automatic past of [`identify_auto_past`] (from the factor built for
+/// [`auto_build_past`], with one more accumulation when the chosen past exceeds it).
 pub fn identify(data: &[IoData], opts: &Options) -> Result<Identified> {
     let (m, r, dt) = common_shape(data)?;
     let samples: usize = data.iter().map(|d| d.len()).sum();
     let (p, f) = horizons(samples, m, r, opts)?;
-    let cov = cov::accumulate(data, p, f)?;
-    identify_cov(&cov, dt, opts)
+    if opts.past.is_some() {
+        let cov = cov::accumulate(data, p, f)?;
+        return identify_cov(&cov, dt, opts);
+    }
+    let limit = past_limit(samples, m, r, f);
+    let cov = cov::accumulate(data, auto_build_past(samples, m, r, p, f), f)?;
+    match identify_auto_past(&cov, dt, opts, p, limit, Vec::new(), true)? {
+        AutoPast::Done(id) => Ok(*id),
+        AutoPast::NeedPast { build, first, id } => {
+            let cov = cov::accumulate(data, build, f)?;
+            match identify_auto_past(&cov, dt, opts, first, limit, id.past_choice.tried, false)? {
+                AutoPast::Done(id) | AutoPast::NeedPast { id, .. } => Ok(*id),
+            }
+        }
+    }
 }
 
 /// Horizons from the options or the defaults, checked against the order.
@@ -168,20 +187,216 @@ pub fn horizons(samples: usize, m: usize, r: usize, opts: &Options) -> Result<(u
     Ok((p, f))
 }
 
-/// Lower Cholesky factor, or a clear error.
-fn chol(m: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>> {
-    let sym = (m + m.transpose()) * 0.5;
-    sym.cholesky().map(|c| c.l()).ok_or_else(|| {
-        IdentError::SingularCovariance(format!(
-            "{what} is not positive definite (data not exciting enough for these horizons)"
-        ))
-    })
+/// The target of the automatic past: ρ(A − KC)^p below this (the ARX truncation error of
+/// SSARX step 1 decays like ρ(Ã)^p, Ã = A − KC the predictor matrix).
+pub const PAST_TARGET: f64 = 0.02;
+
+/// Largest past the automatic choice considers, whatever the data allow (the factor has
+/// ((p + f)·d)² numbers and each sample costs ≈ 2((p + f)·d)² flops).
+pub const MAX_AUTO_PAST: usize = 200;
+
+/// Samples needed for past p and future f: 10 windows per past regressor, plus one window.
+fn samples_needed(p: usize, f: usize, m: usize, r: usize) -> usize {
+    10 * p * (m + r) + p + f
 }
 
-/// Identifies from an accumulated covariance; `dt` is the sampling time of the data.
-pub fn identify_cov(cov: &StackCovariance, dt: f64, opts: &Options) -> Result<Identified> {
+/// Largest past the data size allows (N ≥ 10·p·(m+r) + p + f), at most [`MAX_AUTO_PAST`].
+pub fn past_limit(samples: usize, m: usize, r: usize, future: usize) -> usize {
+    let per = 10 * (m + r) + 1;
+    (samples.saturating_sub(future) / per).min(MAX_AUTO_PAST)
+}
+
+/// ceil(ln [`PAST_TARGET`] / ln ρ): the past at which ρ^p < 0.02 (None when ρ ≥ 1; 1 when
+/// ρ = 0).
+pub fn past_for_radius(rho: f64) -> Option<usize> {
+    if rho.is_nan() || rho >= 1.0 {
+        return None;
+    }
+    if rho <= 0.0 {
+        return Some(1);
+    }
+    let p = PAST_TARGET.ln() / rho.ln();
+    // The smallest integer p with ρ^p < target (guard the rounding at exact integers).
+    let mut k = p.ceil().max(1.0) as usize;
+    if rho.powi(k as i32) >= PAST_TARGET {
+        k += 1;
+    }
+    Some(k)
+}
+
+/// The past the accumulation is built for when `--past` is not given: twice the default
+/// past (so that the automatic choice can re-identify from the leading block of the same
+/// factor, [`crate::cov::StackFactor::with_past`]), within [`past_limit`].
+pub fn auto_build_past(samples: usize, m: usize, r: usize, first_past: usize, future: usize) -> usize {
+    (2 * first_past).min(past_limit(samples, m, r, future)).max(first_past)
+}
+
+/// How the past horizon was chosen, and the truncation measure ρ(A − KC)^p.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PastChoice {
+    /// True when `past` was given by the user.
+    pub given: bool,
+    /// Spectral radius ρ of the identified predictor matrix Ã = A − KC.
+    pub rho: f64,
+    /// ρ^p for the past p used (the ARX truncation bias decays like it).
+    pub rho_p: f64,
+    /// The pasts identified with, in order (the last is the one used).
+    pub tried: Vec<usize>,
+    /// Why ρ^p < [`PAST_TARGET`] was not reached, when it was not (data limit, cost cap,
+    /// unstable predictor).
+    pub limited: Option<String>,
+    /// One line explaining the choice.
+    pub explanation: String,
+}
+
+/// Conditioning of the regressions, as computed (in square-root form).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Conditioning {
+    /// κ₂ of the high-order ARX regressor data R Xᵀ (SSARX step 1); the regressor
+    /// covariance, which normal equations would solve with, has κ² (for CVA: of the future
+    /// inputs' data, from which u_f is projected out).
+    pub regression: f64,
+    /// κ₂ of the past data R Pᵀ of the canonical correlation analysis (step 4).
+    pub past: f64,
+}
+
+/// Spectral radius of Ã = A − KC in scaled units (the same eigenvalues as in data units).
+fn predictor_radius(a: &DMatrix<f64>, k: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<f64> {
+    Ok(washout_core::linalg::eigvals(&(a - k * c))?
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max))
+}
+
+/// Outcome of [`identify_auto_past`] on one factor.
+#[derive(Debug, Clone)]
+pub enum AutoPast {
+    /// The identification with the chosen past.
+    Done(Box<Identified>),
+    /// The chosen past `first` exceeds the factor's: accumulate again for past `build` (one
+    /// more pass; `build` = 2·`first` leaves room for ρ estimated from a shorter past being low)
+    /// and call [`identify_auto_past`] on that factor with `first`. `id` is the last model.
+    NeedPast {
+        build: usize,
+        first: usize,
+        id: Box<Identified>,
+    },
+}
+
+/// The automatic past: identify with `first_past` (≤ `cov.past`) from the leading block of the
+/// factor, compute ρ = ρ(Ã) of the model, set p = ceil(ln 0.02 / ln ρ) plus 10 % (for the
+/// estimation error of ρ) clamped to
+/// [max(f − 1, 1), `limit`], re-identify, and repeat until p settles (at most 4 times). When p
+/// exceeds the factor's past, returns [`AutoPast::NeedPast`]. The identified ρ is itself
+/// estimated with a past that may be too short (biased low), hence the iteration. `limit` is the largest past the
+/// data allow ([`past_limit`]); `tried` the pasts already identified with (by an earlier pass);
+/// without `more_passes` the past stays within the factor's (and the report says so).
+pub fn identify_auto_past(
+    cov: &StackFactor,
+    dt: f64,
+    opts: &Options,
+    first_past: usize,
+    limit: usize,
+    mut tried: Vec<usize>,
+    more_passes: bool,
+) -> Result<AutoPast> {
+    let f = cov.future;
+    let low = f.saturating_sub(1).max(1);
+    let data_limit = limit.max(low);
+    let limit = if more_passes {
+        data_limit
+    } else {
+        data_limit.min(cov.past).max(low.min(cov.past))
+    };
+    let mut p = first_past.clamp(1, cov.past);
+    for _ in 0..4 {
+        let mut id = identify_fixed(&cov.with_past(p)?, dt, opts)?;
+        tried.push(p);
+        let rho = id.past_choice.rho;
+        // 10 % above ceil(ln 0.02 / ln ρ̂): the needed past is ∝ 1/(1 − ρ), and ρ̂ comes from a
+        // finite record (a relative error δ in 1 − ρ̂ changes the needed past by ≈ δ).
+        let want = past_for_radius(rho).map(|w| w + w.div_ceil(10));
+        let next = want.unwrap_or(limit).clamp(low, limit);
+        let settled = next == p || (tried.contains(&next) && id.past_choice.rho_p < PAST_TARGET);
+        if next > cov.past && !settled {
+            return Ok(AutoPast::NeedPast {
+                build: (2 * next).min(limit),
+                first: next,
+                id: Box::new(id),
+            });
+        }
+        if settled || tried.len() >= 4 {
+            let limited = match want {
+                None => Some(format!(
+                    "the identified predictor A - KC is not stable (rho = {rho:.4}): no past makes rho^p small; used the largest the data allow ({limit})"
+                )),
+                Some(w) if w > limit && id.past_choice.rho_p >= PAST_TARGET => Some(if limit < data_limit {
+                    format!("rho^p < {PAST_TARGET} needs past {w}; the data were accumulated for past {limit} (no further pass)")
+                } else if limit >= MAX_AUTO_PAST {
+                    format!("rho^p < {PAST_TARGET} needs past {w}, above the cap {MAX_AUTO_PAST}")
+                } else {
+                    format!(
+                        "rho^p < {PAST_TARGET} needs past {w}, but {} samples allow at most {limit} (10 windows per past regressor)",
+                        cov.samples
+                    )
+                }),
+                _ => None,
+            };
+            let tried_text = tried.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(" -> ");
+            id.past_choice = PastChoice {
+                given: false,
+                rho,
+                rho_p: id.past_choice.rho_p,
+                tried: tried.clone(),
+                explanation: format!(
+                    "past {p} chosen so that rho(A - KC)^p < {PAST_TARGET}: rho = {rho:.4}, rho^p = {:.2e} (pasts tried {tried_text}){}",
+                    id.past_choice.rho_p,
+                    limited.as_ref().map(|l| format!("; not reached: {l}")).unwrap_or_default()
+                ),
+                limited,
+            };
+            return Ok(AutoPast::Done(Box::new(id)));
+        }
+        p = next;
+    }
+    unreachable!("the loop returns within 4 identifications")
+}
+
+/// Identifies from an accumulated factor; `dt` is the sampling time of the data. Uses the
+/// factor's past as given (see [`identify_auto_past`] for the automatic choice).
+pub fn identify_cov(cov: &StackFactor, dt: f64, opts: &Options) -> Result<Identified> {
+    let mut id = identify_fixed(cov, dt, opts)?;
+    id.past_choice.given = true;
+    id.past_choice.tried = vec![cov.past];
+    id.past_choice.explanation = format!(
+        "past {} as given: rho(A - KC) = {:.4}, rho^p = {:.2e}{}",
+        cov.past,
+        id.past_choice.rho,
+        id.past_choice.rho_p,
+        if id.past_choice.rho_p < PAST_TARGET {
+            String::new()
+        } else {
+            format!(" (above {PAST_TARGET}: the ARX truncation may bias the model; a longer past would reduce it)")
+        }
+    );
+    Ok(id)
+}
+
+/// QR of square-root data: the thin Q and the triangular R, with R checked for rank.
+fn thin_qr(a: DMatrix<f64>, what: &str) -> Result<(DMatrix<f64>, DMatrix<f64>, f64)> {
+    let cond = arx::condition(&a);
+    if cond.is_nan() || cond > arx::MAX_CONDITION {
+        return Err(IdentError::SingularCovariance(format!(
+            "{what} is singular (condition number of its data {cond:.1e}): data not exciting enough for these horizons"
+        )));
+    }
+    let qr = a.qr();
+    Ok((qr.q(), qr.r(), cond))
+}
+
+fn identify_fixed(cov: &StackFactor, dt: f64, opts: &Options) -> Result<Identified> {
     let (m, r, p, f) = (cov.m, cov.r, cov.past, cov.future);
-    let q = cov.phi.nrows();
+    let q = cov.factor.nrows();
     if f > p + 1 {
         return Err(IdentError::Settings(format!(
             "future horizon {f} exceeds past horizon {p} + 1"
@@ -198,7 +413,7 @@ pub fn identify_cov(cov: &StackCovariance, dt: f64, opts: &Options) -> Result<Id
     let pmap = selector(&past_rows(cov, 0), q);
     let p1map = selector(&past_rows(cov, 1), q);
     // Step 1–3 (SSARX) or the conditioning on u_f (CVA): the "future" map Z and the past map.
-    let (zmap, past_map) = match opts.method {
+    let (zmap, past_map, regression_cond) = match opts.method {
         Method::Ssarx => {
             let model = arx::arx(cov, opts.feedthrough, opts.ridge)?;
             let mut z = DMatrix::zeros(f * m, q);
@@ -228,41 +443,35 @@ pub fn identify_cov(cov: &StackCovariance, dt: f64, opts: &Options) -> Result<Id
                     }
                 }
             }
-            (z, pmap.clone())
+            (z, pmap.clone(), model.condition)
         }
         Method::Cva => {
             let yf: Vec<usize> = (0..f as isize).flat_map(|o| y_rows(cov, o)).collect();
             let uf: Vec<usize> = (0..f as isize).flat_map(|o| u_rows(cov, o)).collect();
             let (yf, ufm) = (selector(&yf, q), selector(&uf, q));
             if r == 0 {
-                (yf, pmap.clone())
+                (yf, pmap.clone(), 1.0)
             } else {
-                let suu = &ufm * &cov.phi * ufm.transpose();
-                let lu = chol(&suu, "the covariance of the future inputs")?;
-                let remove = |mm: &DMatrix<f64>| -> DMatrix<f64> {
-                    let smu = mm * &cov.phi * ufm.transpose();
-                    let coef = smu * solve_spd(&lu, &DMatrix::identity(suu.nrows(), suu.nrows()));
-                    mm - coef * &ufm
-                };
-                (remove(&yf), remove(&pmap))
+                // M − (M Φ U_fᵀ)(U_f Φ U_fᵀ)⁻¹ U_f: the least-squares residual map of M on u_f.
+                let both = stack(&yf, &pmap);
+                let fit = least_squares(cov, &both, &ufm, 0.0, "the future inputs (CVA)")?;
+                let removed = &both - &fit.theta * &ufm;
+                let (ny, np) = (yf.nrows(), pmap.nrows());
+                (
+                    removed.rows(0, ny).into_owned(),
+                    removed.rows(ny, np).into_owned(),
+                    fit.condition,
+                )
             }
         }
     };
-    // Step 4: canonical correlation analysis between z and the past.
-    let szz = &zmap * &cov.phi * zmap.transpose();
-    let spp = &past_map * &cov.phi * past_map.transpose();
-    let szp = &zmap * &cov.phi * past_map.transpose();
-    let lz = chol(&szz, "the covariance of the corrected future z")?;
-    let lp = chol(&spp, "the covariance of the past")?;
-    let lz_inv = lz
-        .clone()
-        .solve_lower_triangular(&DMatrix::identity(lz.nrows(), lz.nrows()))
-        .ok_or_else(|| IdentError::SingularCovariance("future covariance factor".into()))?;
-    let lp_inv = lp
-        .clone()
-        .solve_lower_triangular(&DMatrix::identity(lp.nrows(), lp.nrows()))
-        .ok_or_else(|| IdentError::SingularCovariance("past covariance factor".into()))?;
-    let gamma = &lz_inv * &szp * lp_inv.transpose();
+    // Step 4: canonical correlation analysis between z and the past, from their square-root
+    // data: R Zᵀ = Q_z R_z, R Pᵀ = Q_p R_p, so R_zᵀR_z = Σ_zz, R_pᵀR_p = Σ_pp and the
+    // canonical correlations are the singular values of Q_zᵀ Q_p = R_z⁻ᵀ Σ_zp R_p⁻¹ (Björck &
+    // Golub 1973).
+    let (qz, _, _) = thin_qr(cov.data(&zmap), "the covariance of the corrected future z")?;
+    let (qp, rp, past_cond) = thin_qr(cov.data(&past_map), "the covariance of the past")?;
+    let gamma = qz.tr_mul(&qp);
     let svd = gamma.svd(false, true);
     let vt = svd
         .v_t
@@ -283,8 +492,11 @@ pub fn identify_cov(cov: &StackCovariance, dt: f64, opts: &Options) -> Result<Id
         None => choice.1,
     };
     let vn = DMatrix::from_fn(n, vt.ncols(), |i, j| vt[(idx[i], j)]);
-    // x̂ = T_x p with unit covariance: Φ is a sum over windows, so Lp Lpᵀ = windows · Σ_pp.
-    let tx = &vn * &lp_inv * (cov.windows as f64).sqrt();
+    // x̂ = T_x p with unit covariance per window: T_x = √windows · V_nᵀ R_p⁻ᵀ.
+    let tx_t = rp
+        .solve_upper_triangular(&vn.transpose())
+        .ok_or_else(|| IdentError::SingularCovariance("past covariance factor".into()))?;
+    let tx = tx_t.transpose() * (cov.windows as f64).sqrt();
     // Both methods estimate the state from the (unconditioned) past: x̂(k) = T_x p(k).
     let (xmap, x1map) = (&tx * &pmap, &tx * &p1map);
     // Step 5: least squares in the innovation form (24).
@@ -295,25 +507,12 @@ pub fn identify_cov(cov: &StackCovariance, dt: f64, opts: &Options) -> Result<Id
     } else {
         xmap.clone()
     };
-    let (cd, _) = least_squares(
-        &cov.phi,
-        cov.windows,
-        &y0,
-        &reg_cd,
-        opts.ridge,
-        "the output equation (C, D)",
-    )?;
+    let cd = least_squares(cov, &y0, &reg_cd, opts.ridge, "the output equation (C, D)")?.theta;
     let e = &y0 - &cd * &reg_cd;
     let reg_abk = stack(&stack(&xmap, &u0), &e);
-    let (abk, _) = least_squares(
-        &cov.phi,
-        cov.windows,
-        &x1map,
-        &reg_abk,
-        opts.ridge,
-        "the state equation (A, B, K)",
-    )?;
-    let noise = &e * &cov.phi * e.transpose() / cov.windows as f64;
+    let abk = least_squares(cov, &x1map, &reg_abk, opts.ridge, "the state equation (A, B, K)")?.theta;
+    let ed = cov.data(&e);
+    let noise = ed.tr_mul(&ed) / cov.windows as f64;
     let c = cd.columns(0, n).into_owned();
     let d = if opts.feedthrough {
         cd.columns(n, r).into_owned()
@@ -336,9 +535,8 @@ pub fn identify_cov(cov: &StackCovariance, dt: f64, opts: &Options) -> Result<Id
     let model = StateSpace::discrete(a.clone(), &b * &su_inv, &sy * &c, &sy * &d * &su_inv, dt)?;
     let k_phys = &k * &sy_inv;
     let noise_phys = &sy * ((&noise + noise.transpose()) * 0.5) * &sy;
-    let predictor_stable = washout_core::linalg::eigvals(&(&a - &k * &c))?
-        .iter()
-        .all(|z| z.norm() < 1.0);
+    let rho = predictor_radius(&a, &k, &c)?;
+    let predictor_stable = rho < 1.0;
     let order_choice = OrderChoice {
         given: opts.order.is_some(),
         criterion: choice.0,
@@ -364,6 +562,18 @@ pub fn identify_cov(cov: &StackCovariance, dt: f64, opts: &Options) -> Result<Id
         means: cov.means.clone(),
         windows: cov.windows,
         predictor_stable,
+        conditioning: Conditioning {
+            regression: regression_cond,
+            past: past_cond,
+        },
+        past_choice: PastChoice {
+            given: true,
+            rho,
+            rho_p: rho.powi(p as i32),
+            tried: vec![p],
+            limited: None,
+            explanation: String::new(),
+        },
     })
 }
 
@@ -393,10 +603,4 @@ fn choose_order(
 
 fn stack(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     washout_core::lti::stack_rows(a, b)
-}
-
-/// Solves (L Lᵀ) X = B for a lower Cholesky factor L.
-fn solve_spd(l: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
-    let y = l.solve_lower_triangular(b).unwrap_or_else(|| b.clone());
-    l.transpose().solve_upper_triangular(&y).unwrap_or(y)
 }
