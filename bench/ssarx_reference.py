@@ -15,9 +15,12 @@ way — explicit regressor/Hankel matrices, `np.linalg.lstsq`, covariances as ma
   over the same windows;
 * back to data units: B / s_u, s_y · C, K / s_y.
 
-Covariances are plain sums over the windows (as the Rust accumulator's Φ), so the state basis
-has Σ_k x̂ x̂ᵀ = I there too; the basis is still only defined up to the signs of the singular
-vectors, so compare poles, Markov parameters and canonical correlations, not A, B, C, K.
+Covariances are plain sums over the windows (the Gram matrix RᵀR of the Rust estimator's
+triangular factor R, which it never forms: it works in square-root form, QR solves and the
+CCA from orthonormal bases), so the state basis has Σ_k x̂ x̂ᵀ = I there too; the basis is still
+only defined up to the signs of the singular vectors, so compare poles, Markov parameters and
+canonical correlations, not A, B, C, K. This reference deliberately takes the other, textbook
+route (normal-equation covariances and Cholesky factors) so that the two are independent.
 
 Run as a script for the self-test on a simulated closed-loop 2nd-order plant:
     python3 bench/ssarx_reference.py

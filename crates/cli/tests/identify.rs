@@ -77,7 +77,36 @@ fn identifies_a_closed_loop_and_writes_model_report_plot() {
         let d = (p - truth).norm().min((p - truth.conj()).norm());
         assert!(d < 0.03, "pole {p} vs {truth}");
     }
-    assert!(dir.path().join("m.report.txt").exists());
+    // The report gives the regression's condition number (square-root form, and the squared
+    // value normal equations would have) and the automatic past with rho(A - KC)^p < 0.02.
+    let report = std::fs::read_to_string(dir.path().join("m.report.txt")).unwrap();
+    assert!(out.contains(report.lines().next().unwrap()), "printed report = file");
+    let number_after = |text: &str, key: &str| -> f64 {
+        let rest = &text[text.find(key).unwrap_or_else(|| panic!("no `{key}` in {text}")) + key.len()..];
+        let end = rest
+            .find(|c: char| !(c.is_ascii_digit() || "+-.e".contains(c)))
+            .unwrap_or(rest.len());
+        rest[..end]
+            .parse()
+            .unwrap_or_else(|e| panic!("`{}` after `{key}`: {e}", &rest[..end]))
+    };
+    let kappa = number_after(&report, "regression data condition number ");
+    let squared = number_after(&report, "(the normal equations would have ");
+    assert!(kappa > 1.0 && kappa < 1e8, "condition number {kappa}");
+    assert!((squared / (kappa * kappa) - 1.0).abs() < 0.01, "{squared} vs {kappa}^2");
+    let past_line = report.lines().find(|l| l.starts_with("past: ")).expect("a past line");
+    assert!(past_line.contains("chosen so that"), "{past_line}");
+    let rho = number_after(past_line, "rho = ");
+    let rho_p = number_after(past_line, "rho^p = ");
+    let past = number_after(past_line, "past: past ") as i32;
+    assert!(
+        rho_p < 0.02 && (rho.powi(past) - rho_p).abs() < 0.01 * rho_p,
+        "{past_line}"
+    );
+    // The true predictor A − KC = [0.7 −1.1; 0.7 −0.15] has eigenvalues 0.275 ± 0.768i
+    // (|z| = 0.8155): the identified rho is close, and the true rho^p is below 0.02 too.
+    assert!((rho - 0.8155).abs() < 0.03, "{past_line}");
+    assert!(0.8155f64.powi(past) < 0.02, "{past_line}");
     let svg = std::fs::read_to_string(dir.path().join("m.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("measured"));
     // Existing outputs are not replaced without --force.

@@ -15,9 +15,11 @@
 //!
 //! Streaming: window rows are collected in a block of [`BLOCK_ROWS`] rows and the factor is
 //! re-triangularized with the block, [R; block] → R (a structured Householder update,
-//! [`crate::qrupdate`]). Stored: the factor ((L·d+1)², with the constant column below), one
-//! block of rows, the last L samples, and per-channel sums; memory is O((L·d)²), independent
-//! of N, and each sample costs ≈ 2 (L·d)² flops.
+//! [`crate::qrupdate`]), on a second thread while the caller reads and forms the next block
+//! (at most two blocks wait). Stored: the factor ((L·d+1)², with the constant column below),
+//! at most four blocks of rows, the last L samples, and per-channel sums; memory is
+//! O((L·d)²), independent of N. Each sample costs ≈ 2 (L·d)² flops, against L·d² for the
+//! lagged sums of a covariance: the price of not squaring the condition number.
 //!
 //! Centering on each experiment's own mean (the unknown operating point ỹ is a constant
 //! offset, and experiments may have different ones), without a second pass: each row is
@@ -36,6 +38,8 @@ use crate::error::{IdentError, Result};
 use crate::history::History;
 use crate::qrupdate;
 use nalgebra::DMatrix;
+use std::sync::mpsc::{channel, sync_channel, Receiver, SyncSender};
+use std::thread::JoinHandle;
 
 /// Rows per block update: large enough that the update runs as matrix products, small enough
 /// that the block stays in cache.
@@ -116,8 +120,79 @@ fn column(_past: usize, future: usize, d: usize, o: isize, c: usize) -> usize {
     }
 }
 
+/// The thread that applies the block updates to the experiment's factor while the caller
+/// reads and forms the next block (a two-stage pipeline: on a machine with a free core the
+/// update costs no wall time beyond the reading; the arithmetic is the same).
+struct Updater {
+    jobs: Option<SyncSender<Job>>,
+    factors: Receiver<DMatrix<f64>>,
+    handle: Option<JoinHandle<()>>,
+}
+
+enum Job {
+    /// A block and its number of filled rows.
+    Rows(DMatrix<f64>, usize),
+    /// Send the factor back and start a new one.
+    Take,
+}
+
+impl Updater {
+    fn new(n: usize) -> Updater {
+        let (jobs, rx) = sync_channel::<Job>(2);
+        let (tx, factors) = channel();
+        let handle = std::thread::spawn(move || {
+            let mut raug = DMatrix::<f64>::zeros(n, n);
+            for job in rx {
+                match job {
+                    Job::Rows(mut block, rows) => qrupdate::update(&mut raug, &mut block, rows),
+                    Job::Take => {
+                        let done = std::mem::replace(&mut raug, DMatrix::zeros(n, n));
+                        if tx.send(done).is_err() {
+                            return;
+                        }
+                    }
+                }
+            }
+        });
+        Updater {
+            jobs: Some(jobs),
+            factors,
+            handle: Some(handle),
+        }
+    }
+
+    fn send(&self, job: Job) -> Result<()> {
+        self.jobs
+            .as_ref()
+            .and_then(|j| j.send(job).ok())
+            .ok_or_else(|| IdentError::Internal("the factor update thread stopped".into()))
+    }
+
+    fn take(&self) -> Result<DMatrix<f64>> {
+        self.send(Job::Take)?;
+        self.factors
+            .recv()
+            .map_err(|_| IdentError::Internal("the factor update thread stopped".into()))
+    }
+}
+
+impl Drop for Updater {
+    fn drop(&mut self) {
+        self.jobs = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+impl std::fmt::Debug for Updater {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Updater")
+    }
+}
+
 /// One-pass accumulator of [`StackFactor`]; push samples, end experiments, finish.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Accumulator {
     m: usize,
     r: usize,
@@ -135,8 +210,8 @@ pub struct Accumulator {
     /// Block of window rows [1, W(k)ᵀ] not yet in the factor (column-major).
     block: DMatrix<f64>,
     filled: usize,
-    /// Factor of [𝟙 𝒲] of the current experiment, (q+1)×(q+1).
-    raug: DMatrix<f64>,
+    /// Holds the factor of [𝟙 𝒲] of the current experiment, (q+1)×(q+1), and updates it.
+    updater: Updater,
     s_part: Vec<f64>,
     s: Vec<f64>,
     ss_part: Vec<f64>,
@@ -184,7 +259,7 @@ impl Accumulator {
             hist: History::new(d, l),
             block: DMatrix::zeros(BLOCK_ROWS, q + 1),
             filled: 0,
-            raug: DMatrix::zeros(q + 1, q + 1),
+            updater: Updater::new(q + 1),
             s_part: vec![0.0; d],
             s: vec![0.0; d],
             ss_part: vec![0.0; d],
@@ -202,10 +277,12 @@ impl Accumulator {
         self.l
     }
 
-    /// Numbers stored (factors, row block, sample history, sums): depends on the horizons and
-    /// channels only, never on the number of samples pushed.
+    /// Numbers stored (factors, row blocks — the one being filled and at most three with the
+    /// update thread —, sample history, sums): depends on the horizons and channels only,
+    /// never on the number of samples pushed.
     pub fn stored_len(&self) -> usize {
-        self.block.len() + self.raug.len() + self.total.len() + self.hist.stored_len() + 6 * self.d
+        let q1 = self.total.nrows() + 1;
+        4 * self.block.len() + q1 * q1 + self.total.len() + self.hist.stored_len() + 6 * self.d
     }
 
     /// Adds one sample (outputs y, inputs u) to the current experiment.
@@ -257,7 +334,7 @@ impl Accumulator {
             }
             self.filled += 1;
             if self.filled == BLOCK_ROWS {
-                self.flush_block();
+                self.flush_block()?;
             }
         }
         Ok(())
@@ -274,9 +351,13 @@ impl Accumulator {
         }
     }
 
-    fn flush_block(&mut self) {
-        qrupdate::update(&mut self.raug, &mut self.block, self.filled);
+    fn flush_block(&mut self) -> Result<()> {
+        if self.filled > 0 {
+            let full = std::mem::replace(&mut self.block, DMatrix::zeros(BLOCK_ROWS, self.total.nrows() + 1));
+            self.updater.send(Job::Rows(full, self.filled))?;
+        }
         self.filled = 0;
+        Ok(())
     }
 
     /// Ends the current experiment: its windows are added to the totals and the next sample
@@ -297,15 +378,16 @@ impl Accumulator {
             });
         }
         self.flush_sums();
-        self.flush_block();
+        self.flush_block()?;
+        let raug = self.updater.take()?;
         let q = l * d;
         let nw = tn - l + 1;
         let mu: Vec<f64> = self.s.iter().map(|s| s / tn as f64).collect();
         // R₂₂ (centered on the window-column means m_w), plus the row √n_w (m_w − μ)ᵀ.
-        let r00 = self.raug[(0, 0)];
-        let mut rc = self.raug.view((1, 1), (q, q)).into_owned();
+        let r00 = raug[(0, 0)];
+        let mut rc = raug.view((1, 1), (q, q)).into_owned();
         let mut row = DMatrix::<f64>::from_fn(1, q, |_, j| {
-            let mw = self.raug[(0, 1 + j)] / r00;
+            let mw = raug[(0, 1 + j)] / r00;
             (nw as f64).sqrt() * (mw - mu[j % d])
         });
         qrupdate::update(&mut rc, &mut row, 1);
@@ -321,7 +403,6 @@ impl Accumulator {
         // Reset the experiment state.
         self.t = 0;
         self.hist.clear();
-        self.raug.fill(0.0);
         self.s.iter_mut().chain(self.s_part.iter_mut()).for_each(|v| *v = 0.0);
         self.ss.iter_mut().chain(self.ss_part.iter_mut()).for_each(|v| *v = 0.0);
         Ok(())
@@ -548,7 +629,7 @@ mod tests {
             Err(IdentError::NonFinite { sample: 1, .. })
         ));
         assert!(matches!(
-            acc.clone().finish(),
+            acc.finish(),
             Err(IdentError::TooShort { have: 1, need: 4, .. })
         ));
         let mut acc = Accumulator::new(1, 1, 1, 1, vec!["y".into(), "u".into()]).unwrap();

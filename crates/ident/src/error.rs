@@ -25,6 +25,9 @@ pub enum IdentError {
     /// A CSV file problem, with the row (1-based, header = row 1) and column where known.
     #[error("{0}")]
     Csv(String),
+    /// A failure inside the crate that is not about the data (a worker thread that stopped).
+    #[error("internal error: {0}")]
+    Internal(String),
     /// An error of the core library.
     #[error(transparent)]
     Core(#[from] washout_core::Error),

@@ -5,12 +5,14 @@
 //! * [`data`] — [`IoData`], a typed input–output record (one experiment), and combining
 //!   several experiments without gluing their boundaries together;
 //! * [`csvio`] — the CSV format of DESIGN.md §2, read as a stream (memory independent of length);
-//! * [`cov`] — the one-pass accumulator of the stacked past/future covariance every method
-//!   here is computed from (lagged sums, exact window edges, per-experiment detrending, scaling
-//!   to unit RMS);
-//! * [`arx`] — high-order ARX by (ridge-regularized) least squares;
+//! * [`cov`] — the one-pass accumulator of the square-root form of the stacked past/future
+//!   window data every method here is computed from: the triangular factor R (RᵀR = the
+//!   stacked covariance, which is never formed), per-experiment detrending, scaling to unit RMS;
+//! * [`qrupdate`] — the blocked Householder update [R; rows] → R behind it;
+//! * [`arx`] — high-order ARX by (ridge-regularized) least squares, by QR from the factor;
 //! * [`subspace`] — SSARX (Jansson 2003, paper Section IV.A steps 1–4) and an open-loop CVA
-//!   (N4SID family) comparator, order selection from the canonical correlations;
+//!   (N4SID family) comparator, order selection from the canonical correlations, the
+//!   automatic past from ρ(A − KC)^p;
 //! * [`benchmarks`] — the closed-loop identification benchmarks (Verhaegen's example, MIMO under
 //!   static output feedback, a plant under a washout controller) and their Monte Carlo;
 //! * [`validate`] — prediction and simulation fit, residual whiteness and input–residual

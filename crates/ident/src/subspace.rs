@@ -1,5 +1,5 @@
 //! SSARX (M. Jansson, "Subspace identification and ARX modeling", IFAC SYSID 2003; the paper's
-//! Section IV.A) and an open-loop CVA comparator, both from one [`StackCovariance`].
+//! Section IV.A) and an open-loop CVA comparator, both from one [`StackFactor`].
 //!
 //! SSARX, step by step (paper eq. 25):
 //! 1. a high-order ARX model of order p (the past horizon) — [`crate::arx`];
@@ -16,7 +16,22 @@
 //! method) does step 4 between y_f and p after removing the future inputs u_f from both,
 //! which is unbiased only when u is independent of the noise (open loop).
 //!
-//! Everything is computed in the scaled units of the covariance and converted back to the
+//! Square-root form: z, p, y_f, u_f, x̂ are linear maps M of the window vector, so their data
+//! are 𝒲Mᵀ = Q (R Mᵀ) with R the streamed triangular factor ([`crate::cov`]); every step works
+//! on the small q-row matrices R Mᵀ. Least squares (steps 1, 5, and the removal of u_f for CVA)
+//! are QR solves ([`crate::arx`]). The CCA (step 4) takes the QR factorizations
+//! R Zᵀ = Q_z R_z and R Pᵀ = Q_p R_p: R_z, R_p are the Cholesky factors of Σ_zz, Σ_pp (up to
+//! signs), the canonical correlations are the singular values of Q_zᵀ Q_p = R_z⁻ᵀ Σ_zp R_p⁻¹
+//! (Björck & Golub, "Numerical methods for computing angles between linear subspaces", Math.
+//! Comp. 1973), and x̂ = √windows · V_nᵀ R_p⁻ᵀ p by a triangular solve. No covariance is
+//! formed except the innovation covariance that is returned; the condition numbers of the
+//! regressor data (the square roots of the covariances') are reported in [`Conditioning`].
+//!
+//! The past horizon p, when not given, is chosen so that ρ(A − KC)^p < [`PAST_TARGET`]
+//! ([`identify_auto_past`]): the truncation of the ARX predictor in step 1 leaves terms of
+//! size ρ(Ã)^p.
+//!
+//! Everything is computed in the scaled units of the factor and converted back to the
 //! data's units at the end. D = 0 unless `feedthrough` (a closed loop whose controller has a
 //! direct term makes a free D biased).
 
@@ -42,7 +57,8 @@ pub struct Options {
     pub method: Method,
     /// Model order; `None` chooses it from the canonical correlations (see [`OrderChoice`]).
     pub order: Option<usize>,
-    /// Past horizon p (also the ARX order); `None` for the default of [`default_horizons`].
+    /// Past horizon p (also the ARX order); `None`: chosen by [`identify`] so that
+    /// ρ(A − KC)^p < [`PAST_TARGET`], starting from the default of [`default_horizons`].
     pub past: Option<usize>,
     /// Future horizon f; `None` for the default.
     pub future: Option<usize>,
@@ -163,7 +179,8 @@ pub fn identify(data: &[IoData], opts: &Options) -> Result<Identified> {
     }
 }
 
-/// Horizons from the options or the defaults, checked against the order.
+/// Horizons from the options or the defaults, checked against the order (without
+/// `opts.past`, the past returned is the first one the automatic choice tries).
 pub fn horizons(samples: usize, m: usize, r: usize, opts: &Options) -> Result<(usize, usize)> {
     let (dp, df) = match (opts.past, opts.future) {
         (Some(p), Some(f)) => (p, f),
@@ -330,15 +347,23 @@ pub fn identify_auto_past(
                 None => Some(format!(
                     "the identified predictor A - KC is not stable (rho = {rho:.4}): no past makes rho^p small; used the largest the data allow ({limit})"
                 )),
-                Some(w) if w > limit && id.past_choice.rho_p >= PAST_TARGET => Some(if limit < data_limit {
-                    format!("rho^p < {PAST_TARGET} needs past {w}; the data were accumulated for past {limit} (no further pass)")
-                } else if limit >= MAX_AUTO_PAST {
-                    format!("rho^p < {PAST_TARGET} needs past {w}, above the cap {MAX_AUTO_PAST}")
+                Some(w) if w > limit && id.past_choice.rho_p >= PAST_TARGET => Some(if w > data_limit {
+                    let why = if data_limit >= MAX_AUTO_PAST {
+                        format!("above the cap {MAX_AUTO_PAST}")
+                    } else {
+                        format!(
+                            "but {} samples allow at most {data_limit} (10 windows per past regressor)",
+                            cov.samples
+                        )
+                    };
+                    let pass = if limit < data_limit {
+                        format!("; the data were accumulated for past {limit} (no further pass)")
+                    } else {
+                        String::new()
+                    };
+                    format!("rho^p < {PAST_TARGET} needs past {w}, {why}{pass}")
                 } else {
-                    format!(
-                        "rho^p < {PAST_TARGET} needs past {w}, but {} samples allow at most {limit} (10 windows per past regressor)",
-                        cov.samples
-                    )
+                    format!("rho^p < {PAST_TARGET} needs past {w}; the data were accumulated for past {limit} (no further pass)")
                 }),
                 _ => None,
             };
