@@ -15,9 +15,10 @@
 //!
 //! Streaming: window rows are collected in a block of [`BLOCK_ROWS`] rows and the factor is
 //! re-triangularized with the block, [R; block] → R (a structured Householder update,
-//! [`crate::qrupdate`]), on a second thread while the caller reads and forms the next block
-//! (at most two blocks wait). Stored: the factor ((L·d+1)², with the constant column below),
-//! at most four blocks of rows, the last L samples, and per-channel sums; memory is
+//! [`crate::qrupdate`]), on one or two threads while the caller reads and forms the next block
+//! (each thread holds its own factor of the blocks it got; they are merged at the end of the
+//! experiment). Stored: per thread a factor ((L·d+1)², with the constant column below) and at
+//! most three blocks of rows, the total factor, the last L samples, and per-channel sums; memory is
 //! O((L·d)²), independent of N. Each sample costs ≈ 2 (L·d)² flops, against L·d² for the
 //! lagged sums of a covariance: the price of not squaring the condition number.
 //!
@@ -120,10 +121,19 @@ fn column(_past: usize, future: usize, d: usize, o: isize, c: usize) -> usize {
     }
 }
 
-/// The thread that applies the block updates to the experiment's factor while the caller
-/// reads and forms the next block (a two-stage pipeline: on a machine with a free core the
-/// update costs no wall time beyond the reading; the arithmetic is the same).
+/// The threads that apply the block updates while the caller reads and forms the next block.
+/// Blocks go round-robin to [`workers`] threads, each with its own factor of the rows it got;
+/// at the end of an experiment the factors are merged by one more update (the R of all rows
+/// is the R of the stacked partial R's: the tall-skinny QR of Demmel, Grigori, Hoemmen &
+/// Langou 2012). The arithmetic per row is the same; on a machine with free cores the update
+/// costs less wall time.
 struct Updater {
+    workers: Vec<Worker>,
+    next: usize,
+    n: usize,
+}
+
+struct Worker {
     jobs: Option<SyncSender<Job>>,
     factors: Receiver<DMatrix<f64>>,
     handle: Option<JoinHandle<()>>,
@@ -136,8 +146,17 @@ enum Job {
     Take,
 }
 
-impl Updater {
-    fn new(n: usize) -> Updater {
+/// Update threads: two when the machine has two or more cores, else one.
+fn workers() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, 2)
+}
+
+fn stopped() -> IdentError {
+    IdentError::Internal("a factor update thread stopped".into())
+}
+
+impl Worker {
+    fn new(n: usize) -> Worker {
         let (jobs, rx) = sync_channel::<Job>(2);
         let (tx, factors) = channel();
         let handle = std::thread::spawn(move || {
@@ -154,7 +173,7 @@ impl Updater {
                 }
             }
         });
-        Updater {
+        Worker {
             jobs: Some(jobs),
             factors,
             handle: Some(handle),
@@ -162,21 +181,41 @@ impl Updater {
     }
 
     fn send(&self, job: Job) -> Result<()> {
-        self.jobs
-            .as_ref()
-            .and_then(|j| j.send(job).ok())
-            .ok_or_else(|| IdentError::Internal("the factor update thread stopped".into()))
-    }
-
-    fn take(&self) -> Result<DMatrix<f64>> {
-        self.send(Job::Take)?;
-        self.factors
-            .recv()
-            .map_err(|_| IdentError::Internal("the factor update thread stopped".into()))
+        self.jobs.as_ref().and_then(|j| j.send(job).ok()).ok_or_else(stopped)
     }
 }
 
-impl Drop for Updater {
+impl Updater {
+    fn new(n: usize, threads: usize) -> Updater {
+        Updater {
+            workers: (0..threads.max(1)).map(|_| Worker::new(n)).collect(),
+            next: 0,
+            n,
+        }
+    }
+
+    fn send(&mut self, block: DMatrix<f64>, rows: usize) -> Result<()> {
+        let w = &self.workers[self.next];
+        self.next = (self.next + 1) % self.workers.len();
+        w.send(Job::Rows(block, rows))
+    }
+
+    /// The factor of all rows sent since the last call (and every worker starts anew).
+    fn take(&mut self) -> Result<DMatrix<f64>> {
+        for w in &self.workers {
+            w.send(Job::Take)?;
+        }
+        let mut total = DMatrix::<f64>::zeros(self.n, self.n);
+        for w in &self.workers {
+            let mut part = w.factors.recv().map_err(|_| stopped())?;
+            qrupdate::update(&mut total, &mut part, self.n);
+        }
+        self.next = 0;
+        Ok(total)
+    }
+}
+
+impl Drop for Worker {
     fn drop(&mut self) {
         self.jobs = None;
         if let Some(h) = self.handle.take() {
@@ -187,7 +226,7 @@ impl Drop for Updater {
 
 impl std::fmt::Debug for Updater {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Updater")
+        write!(f, "Updater({} threads)", self.workers.len())
     }
 }
 
@@ -259,7 +298,7 @@ impl Accumulator {
             hist: History::new(d, l),
             block: DMatrix::zeros(BLOCK_ROWS, q + 1),
             filled: 0,
-            updater: Updater::new(q + 1),
+            updater: Updater::new(q + 1, workers()),
             s_part: vec![0.0; d],
             s: vec![0.0; d],
             ss_part: vec![0.0; d],
@@ -272,17 +311,24 @@ impl Accumulator {
         })
     }
 
+    /// The same accumulator with `threads` update threads (tests of the merge).
+    #[cfg(test)]
+    fn with_threads(mut self, threads: usize) -> Self {
+        self.updater = Updater::new(self.total.nrows() + 1, threads);
+        self
+    }
+
     /// Samples needed per experiment: one window, L = p + f.
     pub fn min_samples(&self) -> usize {
         self.l
     }
 
-    /// Numbers stored (factors, row blocks — the one being filled and at most three with the
+    /// Numbers stored (factors, row blocks — the one being filled and at most three per
     /// update thread —, sample history, sums): depends on the horizons and channels only,
     /// never on the number of samples pushed.
     pub fn stored_len(&self) -> usize {
-        let q1 = self.total.nrows() + 1;
-        4 * self.block.len() + q1 * q1 + self.total.len() + self.hist.stored_len() + 6 * self.d
+        let (q1, w) = (self.total.nrows() + 1, self.updater.workers.len());
+        (1 + 3 * w) * self.block.len() + w * q1 * q1 + self.total.len() + self.hist.stored_len() + 6 * self.d
     }
 
     /// Adds one sample (outputs y, inputs u) to the current experiment.
@@ -354,7 +400,7 @@ impl Accumulator {
     fn flush_block(&mut self) -> Result<()> {
         if self.filled > 0 {
             let full = std::mem::replace(&mut self.block, DMatrix::zeros(BLOCK_ROWS, self.total.nrows() + 1));
-            self.updater.send(Job::Rows(full, self.filled))?;
+            self.updater.send(full, self.filled)?;
         }
         self.filled = 0;
         Ok(())
@@ -454,6 +500,15 @@ impl Accumulator {
 
 /// Accumulates the factor of in-memory experiments.
 pub fn accumulate(data: &[crate::IoData], past: usize, future: usize) -> Result<StackFactor> {
+    accumulate_into(data, past, future, |a| a)
+}
+
+fn accumulate_into(
+    data: &[crate::IoData],
+    past: usize,
+    future: usize,
+    setup: impl FnOnce(Accumulator) -> Accumulator,
+) -> Result<StackFactor> {
     let (m, r, _) = crate::data::common_shape(data)?;
     let names = data[0]
         .output_names
@@ -461,7 +516,7 @@ pub fn accumulate(data: &[crate::IoData], past: usize, future: usize) -> Result<
         .chain(&data[0].input_names)
         .cloned()
         .collect();
-    let mut acc = Accumulator::new(m, r, past, future, names)?;
+    let mut acc = setup(Accumulator::new(m, r, past, future, names)?);
     let (mut y, mut u) = (vec![0.0; m], vec![0.0; r]);
     for e in data {
         for k in 0..e.len() {
@@ -547,7 +602,10 @@ mod tests {
     fn streamed_factor_is_the_qr_of_the_window_data() {
         let (p, f) = (3, 2);
         let data = [record(9000, 5.0, 0.2), record(11, -2.0, 1.0)];
-        let fac = accumulate(&data, p, f).unwrap();
+        // One update thread, or three (blocks round-robin, factors merged): the same R.
+        let fac = accumulate_into(&data, p, f, |a| a.with_threads(1)).unwrap();
+        let fac3 = accumulate_into(&data, p, f, |a| a.with_threads(3)).unwrap();
+        assert!((fac.gram() - fac3.gram()).norm() < 1e-12 * fac.gram().norm());
         let (big, means, sc) = explicit(&data, p, f, |o, c| fac.index(o, c));
         let phi = big.tr_mul(&big);
         let err = (&phi - fac.gram()).norm() / phi.norm();
