@@ -318,7 +318,11 @@ pub fn identify_auto_past(
     more_passes: bool,
 ) -> Result<AutoPast> {
     let f = cov.future;
-    let low = f.saturating_sub(1).max(1);
+    // f ≤ p + 1, and a given order n needs p·(m + r) ≥ n regressors.
+    let low = f
+        .saturating_sub(1)
+        .max(1)
+        .max(opts.order.map_or(1, |n| n.div_ceil(cov.d())));
     let data_limit = limit.max(low);
     let limit = if more_passes {
         data_limit
