@@ -1419,13 +1419,19 @@ fn design_refuses_nearly_singular_i_plus_qd() {
 
 #[test]
 fn design_refuses_loop_whose_poles_miss_near_z1_with_feedthrough() {
-    // A pole 1e-7 from z = 1 and D = 0.2: D̂D ≈ 1 − 2e-6, the realized loop's poles move by
-    // ~6e-3 from the 0.5 and 0.4 the gains place.
+    // A pole 1e-7 from z = 1 and D = 0.2: D̂D ≈ 1 − 2e-6, so (I − D̂D)⁻¹ ≈ 6e5 inflates the
+    // loop matrix to a norm of ~6e6 around poles of size 1, and its computed poles land ~6e-3
+    // from the 0.5 and 0.4 the gains place.
     design_fails(
         &first_order(1.0 - 1e-7, 0.2),
         &["--state-poles=0.5", "--observer-poles=0.4"],
         1,
-        &["design refused", "closed-loop poles miss", "limit 1e-6"],
+        &[
+            "design refused",
+            "closed-loop poles cannot be verified",
+            "limit 1e-6",
+            "norm",
+        ],
     );
 }
 
