@@ -1501,19 +1501,19 @@ fn design_warns_when_a_slow_mode_is_moved() {
 
 #[test]
 fn inspect_states_the_policies_verdict() {
+    let inspect = |poles: [&str; 2]| {
+        let d = design_ok(&example("pendulum.json"), &poles);
+        let ctrl = d.dir.path().join("controller.json");
+        run([
+            OsStr::new("inspect"),
+            ctrl.as_os_str(),
+            OsStr::new("--plant"),
+            example("pendulum.json").as_os_str(),
+        ])
+    };
     // The thin-margin design of `design_warns_about_a_small_modulus_margin`: accepted with a
     // warning by the design policy, refused by the stricter policy for applying it.
-    let d = design_ok(
-        &example("pendulum.json"),
-        &["--state-poles=0.5,0.4", "--observer-poles=0.3,0.2"],
-    );
-    let ctrl = d.dir.path().join("controller.json");
-    let r = run([
-        OsStr::new("inspect"),
-        ctrl.as_os_str(),
-        OsStr::new("--plant"),
-        example("pendulum.json").as_os_str(),
-    ]);
+    let r = inspect(["--state-poles=0.5,0.4", "--observer-poles=0.3,0.2"]);
     assert_eq!(r.code, 0, "{r:?}");
     assert!(
         r.stdout
@@ -1526,18 +1526,8 @@ fn inspect_states_the_policies_verdict() {
         .find(|l| l.starts_with("apply policy:"))
         .expect("apply verdict");
     assert!(apply.contains("refused") && apply.contains("below 0.3"), "{apply}");
-    // A good design passes both.
-    let d = design_ok(
-        &example("pendulum.json"),
-        &["--state-poles=0.95,0.94", "--observer-poles=0.95,0.9"],
-    );
-    let ctrl = d.dir.path().join("controller.json");
-    let r = run([
-        OsStr::new("inspect"),
-        ctrl.as_os_str(),
-        OsStr::new("--plant"),
-        example("pendulum.json").as_os_str(),
-    ]);
+    // A good design passes the design policy without a warning.
+    let r = inspect(["--state-poles=0.95,0.94", "--observer-poles=0.95,0.9"]);
     assert!(r.stdout.contains("design policy: accepted\n"), "{r:?}");
 }
 

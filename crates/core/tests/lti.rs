@@ -7,7 +7,7 @@
 //! Looser ones are explained where they are used.
 
 mod common;
-use common::{json_cvec as cvec, json_matrix as mat, pole_set_distance};
+use common::{json_cvec as cvec, json_matrix as mat, pole_set_distance, spread_exponents};
 
 use nalgebra::DMatrix;
 use serde_json::Value;
@@ -425,24 +425,6 @@ fn pbh_finds_the_constructed_modes() {
 
 // ---------------------------------------------------------------------------------------------
 // Balancing: invariance under a diagonal similarity of the states.
-
-/// Exponents k₁…kₙ evenly spread over [−k, k] (both ends present), in a random order.
-fn spread_exponents(rng: &mut rand_chacha::ChaCha8Rng, n: usize, k: f64) -> Vec<f64> {
-    use rand::Rng;
-    let mut e: Vec<f64> = (0..n)
-        .map(|i| {
-            if n == 1 {
-                k
-            } else {
-                -k + 2.0 * k * i as f64 / (n - 1) as f64
-            }
-        })
-        .collect();
-    for i in (1..n).rev() {
-        e.swap(i, rng.random_range(0..=i));
-    }
-    e
-}
 
 /// The plant in the states x_s = T⁻¹x, T = diag(10^kᵢ): (T⁻¹AT, T⁻¹B, CT, D).
 fn rescaled(g: &StateSpace, k: &[f64]) -> StateSpace {

@@ -7,6 +7,8 @@
 //! to about eps · cond(X) · ‖A + B F‖, so the checks are relative to that (plus absolute bounds
 //! where the conditioning is known to be good).
 
+mod common;
+
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -477,19 +479,10 @@ fn iteration_options_are_honoured() {
 
 /// The diagonal of T = diag(10^kᵢ), kᵢ evenly spread over [−k, k], in a random order.
 fn scaling(rng: &mut ChaCha8Rng, n: usize, k: f64) -> Vec<f64> {
-    let mut e: Vec<f64> = (0..n)
-        .map(|i| {
-            if n == 1 {
-                k
-            } else {
-                -k + 2.0 * k * i as f64 / (n - 1) as f64
-            }
-        })
-        .collect();
-    for i in (1..n).rev() {
-        e.swap(i, rng.random_range(0..=i));
-    }
-    e.iter().map(|&v| 10f64.powf(v)).collect()
+    common::spread_exponents(rng, n, k)
+        .iter()
+        .map(|&v| 10f64.powf(v))
+        .collect()
 }
 
 /// (T⁻¹AT, T⁻¹B).

@@ -127,3 +127,21 @@ pub fn json_cvec(v: &serde_json::Value) -> Vec<C64> {
         .map(|(a, b)| C64::new(a.as_f64().unwrap(), b.as_f64().unwrap()))
         .collect()
 }
+
+/// Exponents k₁…kₙ evenly spread over [−k, k] (both ends present), in a random order: the
+/// state scaling T = diag(10^kᵢ) of the balancing invariance tests.
+pub fn spread_exponents(rng: &mut ChaCha8Rng, n: usize, k: f64) -> Vec<f64> {
+    let mut e: Vec<f64> = (0..n)
+        .map(|i| {
+            if n == 1 {
+                k
+            } else {
+                -k + 2.0 * k * i as f64 / (n - 1) as f64
+            }
+        })
+        .collect();
+    for i in (1..n).rev() {
+        e.swap(i, rng.random_range(0..=i));
+    }
+    e
+}
