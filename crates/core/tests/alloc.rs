@@ -1,5 +1,6 @@
 //! The real-time step allocates nothing: counted with a global allocator in its own test
-//! binary (so that no other test runs concurrently in this process).
+//! binary, and only on the thread that runs the loop (the test harness's own thread may still
+//! be allocating its bookkeeping when the loop starts, which a loaded machine makes likely).
 
 use nalgebra::DMatrix;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -10,16 +11,27 @@ use washout_core::StateSpace;
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Set on the thread whose allocations are counted (const-initialized: no allocation).
+    static COUNTED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.with(|c| c.get()) {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, s: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(p, l, s) }
     }
 }
@@ -43,6 +55,7 @@ fn step_allocates_nothing() {
         let y = vec![0.2; m];
         let bad = vec![f64::NAN; m];
         rt.step(&y).unwrap();
+        COUNTED.with(|c| c.set(true));
         let before = ALLOCS.load(Ordering::SeqCst);
         let mut acc = 0.0;
         for i in 0..10_000 {
@@ -61,6 +74,7 @@ fn step_allocates_nothing() {
             acc += u[0];
         }
         let after = ALLOCS.load(Ordering::SeqCst);
+        COUNTED.with(|c| c.set(false));
         assert!(acc.is_finite());
         assert_eq!(
             after - before,
