@@ -698,17 +698,31 @@ fn acceptance_policy_limits() {
         matches!(v.rejections[0], Rejection::ClosedLoopUnstable { pole } if pole.re == -1.2),
         "{v:?}"
     );
-    // Pole mismatch, by cluster means and by the backward error of the loop's structure.
-    for edit in [
-        &(|g: &mut washout::Diagnostics| g.pole_cluster_mismatch = Some(2e-6)) as &dyn Fn(&mut washout::Diagnostics),
-        &|g: &mut washout::Diagnostics| g.structure_residual = Some(2e-6),
-    ] {
-        let v = with(edit, &numerical);
-        assert!(
-            matches!(v.rejections[..], [Rejection::PoleMismatch { mismatch, .. }] if mismatch == 2e-6),
-            "{v:?}"
-        );
-    }
+    // Pole mismatch: by the backward error of the loop's block structure; by cluster means,
+    // which — while the structure holds — says the poles cannot be verified (a non-normal
+    // loop), and otherwise that they are missed.
+    let v = with(&|g| g.structure_residual = Some(2e-6), &numerical);
+    assert!(
+        matches!(v.rejections[..], [Rejection::PoleMismatch { mismatch, .. }] if mismatch == 2e-6),
+        "{v:?}"
+    );
+    let v = with(&|g| g.pole_cluster_mismatch = Some(2e-6), &numerical);
+    assert!(
+        matches!(v.rejections[..], [Rejection::UnverifiablePoles { mismatch, loop_norm, .. }]
+            if mismatch == 2e-6 && loop_norm == d.diagnostics.closed_loop_norm),
+        "{v:?}"
+    );
+    let v = with(
+        &|g| {
+            g.pole_cluster_mismatch = Some(3e-6);
+            g.structure_residual = Some(2e-6);
+        },
+        &numerical,
+    );
+    assert!(
+        matches!(v.rejections[..], [Rejection::PoleMismatch { .. }, Rejection::PoleMismatch { mismatch, .. }] if mismatch == 3e-6),
+        "{v:?}"
+    );
     // The real numbers of this design are far inside every limit.
     assert!(d.diagnostics.structure_residual.unwrap() < 1e-12);
     assert!(d.diagnostics.pole_cluster_mismatch.unwrap() < 1e-12);
