@@ -1567,3 +1567,61 @@ fn design_refuses_unstabilizable_and_undetectable_plants_naming_the_mode() {
         }
     }
 }
+
+/// A 6-state discrete plant in states scaled by T = diag(logspace(−k, k)), as JSON: the
+/// tridiagonal A (poles inside the unit circle, one unstable pair) becomes T A T⁻¹.
+fn scaled_six_state(k: f64) -> String {
+    let n = 6;
+    let t: Vec<f64> = (0..n)
+        .map(|i| 10f64.powf(-k + 2.0 * k * i as f64 / (n - 1) as f64))
+        .collect();
+    let a = DMatrix::from_fn(n, n, |i, j| match i as i64 - j as i64 {
+        0 => 0.9 - 0.05 * i as f64,
+        1 => 0.3,
+        -1 => -0.35,
+        _ => 0.0,
+    });
+    let b = DMatrix::from_fn(n, 1, |i, _| if i == n - 1 { 1.0 } else { 0.1 });
+    let c = DMatrix::from_fn(1, n, |_, j| if j == 0 { 1.0 } else { 0.2 });
+    let rows = |m: &DMatrix<f64>| {
+        let r: Vec<String> = (0..m.nrows())
+            .map(|i| {
+                format!(
+                    "[{}]",
+                    (0..m.ncols())
+                        .map(|j| format!("{:e}", m[(i, j)]))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
+            .collect();
+        format!("[{}]", r.join(", "))
+    };
+    let ts = DMatrix::from_fn(n, n, |i, j| a[(i, j)] * t[i] / t[j]);
+    let bs = DMatrix::from_fn(n, 1, |i, _| b[(i, 0)] * t[i]);
+    let cs = DMatrix::from_fn(1, n, |_, j| c[(0, j)] / t[j]);
+    format!(
+        r#"{{"a": {}, "b": {}, "c": {}, "d": [[0.0]], "dt": 0.02}}"#,
+        rows(&ts),
+        rows(&bs),
+        rows(&cs)
+    )
+}
+
+#[test]
+fn design_lqr_on_badly_scaled_cheap_and_noise_free_plants() {
+    // The cases that used to fail with "eigenvalue at z = −1": states scaled by 10^±3 and
+    // 10^±4, cheap control r = 1e-12, measurement noise 1e-10. Each is designed and passes every
+    // check of `design_ok` (the weights q·I are those of the scaled states, so the designs
+    // differ between scalings; the invariance of the Riccati solution itself is tested in
+    // washout-core with consistently transformed weights).
+    let dir = TempDir::new().unwrap();
+    for k in [0.0, 3.0, 4.0] {
+        let plant = write_plant(&dir, &format!("p{k}.json"), &scaled_six_state(k));
+        for extra in [&[][..], &["--input-weight", "1e-12"], &["--measurement-noise", "1e-10"]] {
+            let mut args = vec!["--method", "lqr"];
+            args.extend_from_slice(extra);
+            design_ok(&plant, &args);
+        }
+    }
+}
