@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Accuracy classes of washout-core's Riccati designs, eigenvalues and pole placement against
-scipy/numpy, on the same seeded cases. Prints one table.
+scipy/numpy, on the same seeded cases, with a high-precision (mpmath) Riccati reference on a
+subset. Prints the tables.
 
 Classes (each with CASES random plants per domain and design; n = 2..30, 2..3 inputs/outputs):
 
@@ -29,12 +30,32 @@ stabilizing solution, the worst relative residual of OUR X recomputed here by th
 formula (||Res||_F over the sum of the Frobenius norms of the terms), our refusals, and scipy's
 non-stabilizing results or failures.
 
+High-precision reference (second Riccati table). Where scipy's residual is far worse than ours
+(cheap and scaled1e4 continuous, uncontr), scipy is no yardstick, so for a subset -- the first
+8 cases with n <= 10 of each class, domain and design, in index order; not ``nosolution``, which
+has no stabilizing solution -- the stabilizing X is computed with mpmath at 60 digits from the
+same float64 data (converted exactly). Newton's method starts from scipy's X where that is
+stabilizing, else from ours: continuous Newton-Kleinman, solve (A - B K)^T D + D (A - B K) =
+-Res(X) with K = R^-1 B^T X; discrete Newton-Hewer, solve the Stein equation D - (A - B K)^T D
+(A - B K) = Res(X) with K = (R + B^T X B)^-1 B^T X A; then X <- X + D, until the relative
+residual (as above, in mpmath) is below 1e-40. The Lyapunov / Stein equations are solved as
+Kronecker linear systems restricted to symmetric D (n(n+1)/2 unknowns) by ``mpmath.lu_solve``.
+A case that has not converged in 30 steps (or whose system is singular) is counted as "no conv";
+a converged X whose closed loop A - B K is not strictly stable (numpy's eigenvalues of the
+rounded matrix, mpmath's when numpy's margin is below 1e-10) as "not stab". The gain is formed
+from the converged X in mpmath by the same formulas as above and rounded; reported are the worst
+||K_ours - K_hp||_F / ||K_hp||_F and ||K_scipy - K_hp||_F / ||K_hp||_F (each over the cases where
+that solver gives a stabilizing solution). The stabilizing solution is unique, so the start must
+not matter: ``--hp-both-starts`` also runs the iteration from our X and reports the worst
+relative distance of the two mpmath solutions. This table needs mpmath (skipped without it).
+
 Eigenvalues: ``StateSpace::poles`` and numpy's ``eigvals`` of the scaled A_s, both against numpy's
 eigenvalues of the unscaled A (max matched |error| / max |lambda|). Placement: ``place`` and
 ``scipy.signal.place_poles`` on the scaled (A_s, B_s); the achieved poles are computed here by
 numpy from the unscaled equivalent A + B F (F = F_s T), error max matched |error| / max |pole|.
 
-Run from the repository root:  python3 bench/numerics_vs_scipy.py [--cases N]
+Run from the repository root:  python3 bench/numerics_vs_scipy.py [--cases N] [--hp-both-starts]
+[--hp-nmax N] [--hp-per-group N]
 """
 
 import argparse
@@ -49,6 +70,11 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 from scipy.signal import place_poles
+
+try:  # the high-precision reference needs mpmath; without it that table is skipped
+    from mpmath import mp
+except ImportError:  # pragma: no cover
+    mp = None
 
 CLASSES = ("random", "scaled1e4", "cheap", "lightdamp", "uncontr", "nosolution")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -240,6 +266,200 @@ def newton_refined(a, b, q, r, x, discrete, steps=8):
     return x
 
 
+# --- High-precision reference (mpmath) -------------------------------------------------------
+
+HP_DPS = 60  # working precision of the reference, decimal digits
+HP_TOL = 1e-40  # relative residual at which the Newton iteration counts as converged
+HP_STEPS = 30  # Newton steps before a case counts as not converged
+HP_NMAX = 10  # largest state dimension in the subset (Kronecker systems of n(n+1)/2 unknowns)
+HP_PER_GROUP = 8  # first cases (in index order) with n <= HP_NMAX per class, domain and design
+
+
+def mp_mat(a):
+    """Exact conversion of a float64 array to an mpmath matrix (every double is an mpf)."""
+    return mp.matrix(np.asarray(a, dtype=float).tolist())
+
+
+def mp_to_np(a):
+    return np.array(a.tolist(), dtype=float)
+
+
+def mp_sym(x):
+    return (x + x.T) * mp.mpf(0.5)
+
+
+def mp_gain(a, b, r, x, discrete):
+    """The gain of ``gain`` in mpmath: discrete (R + B^T X B)^-1 B^T X A, continuous R^-1 B^T X
+    (the m x m inverse, m <= 3, at the working precision)."""
+    if discrete:
+        return mp.inverse(r + b.T * x * b) * (b.T * x * a)
+    return mp.inverse(r) * (b.T * x)
+
+
+def mp_residual(a, b, q, r, x, discrete):
+    """(Res(X), relative residual) of the textbook Riccati equation, as ``residual`` but in mpmath.
+    Continuous Res = A^T X + X A - X B R^-1 B^T X + Q; discrete Res = A^T X A - X
+    - A^T X B (R + B^T X B)^-1 B^T X A + Q."""
+    f = lambda m: mp.mnorm(m, "f")  # noqa: E731
+    if discrete:
+        atxa = a.T * x * a
+        term = a.T * x * b * mp_gain(a, b, r, x, True)
+        res = atxa - x - term + q
+        scale = f(atxa) + f(x) + f(term) + f(q)
+    else:
+        xa = x * a
+        term = x * b * mp_gain(a, b, r, x, False)
+        res = xa.T + xa - term + q
+        scale = 2 * f(xa) + f(term) + f(q)
+    res = mp_sym(res)
+    return res, f(res) / scale
+
+
+def sym_index(n):
+    """Position of the unknown Delta_ij = Delta_ji (i <= j) in the vectorized upper triangle."""
+    pos, k = {}, 0
+    for i in range(n):
+        for j in range(i, n):
+            pos[i, j] = pos[j, i] = k
+            k += 1
+    return pos
+
+
+def mp_lyap_sym(ak, rhs, discrete):
+    """Symmetric Delta with  ak^T Delta + Delta ak = rhs  (continuous) or  Delta - ak^T Delta ak = rhs
+    (discrete), as the Kronecker linear system restricted to symmetric matrices (the upper
+    triangle of the equation in the upper-triangle unknowns, n(n+1)/2 of them), solved by
+    mpmath.lu_solve."""
+    n = ak.rows
+    pos = sym_index(n)
+    nu = n * (n + 1) // 2
+    m = mp.zeros(nu, nu)
+    v = mp.zeros(nu, 1)
+    for i in range(n):
+        for j in range(i, n):
+            e = pos[i, j]
+            v[e] = rhs[i, j]
+            if discrete:
+                m[e, e] += 1
+                for p in range(n):
+                    api = ak[p, i]
+                    if api == 0:
+                        continue
+                    for s in range(n):
+                        m[e, pos[p, s]] -= api * ak[s, j]
+            else:
+                for p in range(n):
+                    m[e, pos[p, j]] += ak[p, i]
+                    m[e, pos[i, p]] += ak[p, j]
+    u = mp.lu_solve(m, v)
+    d = mp.zeros(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            d[i, j] = d[j, i] = u[pos[i, j]]
+    return d
+
+
+def hp_riccati(a, b, q, r, x0, discrete):
+    """Stabilizing Riccati solution in mpmath (HP_DPS digits) by Newton's method from the float64
+    X0: continuous Newton-Kleinman, (A - B K)^T Delta + Delta (A - B K) = -Res(X); discrete
+    Newton-Hewer, Delta - (A - B K)^T Delta (A - B K) = Res(X); X <- X + Delta, K = ``mp_gain``(X),
+    until the relative residual is below HP_TOL. Returns (status, X, K, steps): status "ok"; "no
+    conv" after HP_STEPS steps or on a singular Lyapunov/Stein system; "not stab" if the converged
+    X does not stabilize (closed-loop eigenvalues of the rounded A - B K by numpy, by mpmath when
+    numpy's margin is within 1e-10 of the boundary)."""
+    if x0 is None or not np.all(np.isfinite(x0)):
+        return "no conv", None, None, 0
+    with mp.workdps(HP_DPS):
+        a, b, q, r = mp_mat(a), mp_mat(b), mp_mat(q), mp_mat(r)
+        x = mp_sym(mp_mat(x0))
+        steps = 0
+        try:
+            while True:
+                res, relres = mp_residual(a, b, q, r, x, discrete)
+                if relres < HP_TOL:
+                    break
+                if steps == HP_STEPS or not mp.isfinite(relres):
+                    return "no conv", None, None, steps
+                ak = a - b * mp_gain(a, b, r, x, discrete)
+                x = mp_sym(x + mp_lyap_sym(ak, res if discrete else -res, discrete))
+                steps += 1
+        except (ZeroDivisionError, ValueError, OverflowError):  # singular system in lu_solve / inverse
+            return "no conv", None, None, steps
+        k = mp_gain(a, b, r, x, discrete)
+        ak = a - b * k
+        ev = np.linalg.eigvals(mp_to_np(ak))
+        margin = (1 - np.abs(ev)) if discrete else -ev.real
+        if margin.min() < 1e-10 * max(1.0, float(np.abs(ev).max())):
+            ev = np.array([complex(z) for z in mp.eig(ak, left=False, right=False)])
+            margin = (1 - np.abs(ev)) if discrete else -ev.real
+        if not margin.min() > 0:
+            return "not stab", x, k, steps
+        return "ok", x, k, steps
+
+
+def hp_table(ric, ours, both_starts, nmax=HP_NMAX, per_group=HP_PER_GROUP):
+    """Second Riccati table: ours and scipy's gains against the mpmath reference on the subset."""
+    print()
+    if mp is None:
+        print("High-precision reference skipped: mpmath is not installed (pip install mpmath)")
+        return
+    print(f"High-precision reference (mpmath, {HP_DPS} digits, Newton to relative residual < {HP_TOL:.0e}) on the first")
+    print(f"<= {per_group} cases with n <= {nmax} of each class, domain and design (nosolution: none exists)")
+    head = f"{'class':<11}{'dom':>4}{'design':>8}{'subset':>7}{'hp ok':>6}{'no conv':>8}{'not stab':>9}" \
+           f"{'ours-hp':>9}{'scipy-hp':>9}{'ours-sp':>9}{'sp bad':>7}{'steps':>6}{'starts':>9}"
+    print(head)
+    print("-" * len(head))
+    for cls in CLASSES:
+        if cls == "nosolution":
+            continue
+        for dom in ("c", "d"):
+            for des in ("lqr", "kalman"):
+                sel = [c for c in ric if c["class"] == cls and c["domain"] == dom and c["design"] == des
+                       and c["a"].shape[0] <= nmax][:per_group]
+                ok = noconv = notstab = sp_bad = steps_max = 0
+                eo = es = eos = dstart = None
+                for c in sel:
+                    discrete = dom == "d"
+                    a, b, q, r = dual_data(c)
+                    xs, ks, stab, _ = scipy_riccati(c)
+                    o = ours[c["id"]]
+                    xo = np.array(o["x"]) if o["ok"] else None
+                    ko = (-np.array(o["f"]) if c["kind"] == "lqr" else -np.array(o["l"]).T) if o["ok"] else None
+                    if not stab:
+                        sp_bad += 1
+                    x0 = xs if stab else xo
+                    if x0 is None:  # neither is stabilizing: no start for Newton-Kleinman / Hewer
+                        noconv += 1
+                        continue
+                    try:
+                        status, xh, kh, steps = hp_riccati(a, b, q, r, x0, discrete)
+                    except Exception as e:  # noqa: BLE001 - counted, never fatal for the other tables
+                        print(f"  {c['id']}: high-precision Newton failed: {e}")
+                        status, xh, kh, steps = "no conv", None, None, 0
+                    steps_max = max(steps_max, steps)
+                    if status == "no conv":
+                        noconv += 1
+                        continue
+                    if status == "not stab":
+                        notstab += 1
+                        continue
+                    ok += 1
+                    khn = mp_to_np(kh)
+                    if ko is not None:
+                        eo = max(eo or 0.0, rel(ko, khn))
+                    if stab:
+                        es = max(es or 0.0, rel(ks, khn))
+                    if ko is not None and stab:
+                        eos = max(eos or 0.0, rel(ko, ks))
+                    if both_starts and stab and xo is not None:
+                        st2, xh2, _, _ = hp_riccati(a, b, q, r, xo, discrete)
+                        with mp.workdps(HP_DPS):
+                            d = float(mp.mnorm(xh2 - xh, "f") / mp.mnorm(xh, "f")) if st2 == "ok" else float("inf")
+                        dstart = max(dstart or 0.0, d)
+                print(f"{cls:<11}{dom:>4}{des:>8}{len(sel):>7}{ok:>6}{noconv:>8}{notstab:>9}"
+                      f"{fmt(eo):>9}{fmt(es):>9}{fmt(eos):>9}{sp_bad:>7}{steps_max:>6}{fmt(dstart):>9}")
+
+
 def rel(x, y):
     return float(np.linalg.norm(x - y) / max(np.linalg.norm(y), 1e-300))
 
@@ -309,6 +529,12 @@ def main():
     ap.add_argument("--cases", type=int, default=50, help="cases per class, domain and design")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--show-refusals", action="store_true", help="print our refusal messages")
+    ap.add_argument("--hp-both-starts", action="store_true",
+                    help="also run the high-precision Newton from our X and report the distance of the two")
+    ap.add_argument("--hp-nmax", type=int, default=HP_NMAX,
+                    help="largest n in the high-precision subset (cost grows like n^6)")
+    ap.add_argument("--hp-per-group", type=int, default=HP_PER_GROUP,
+                    help="high-precision cases per class, domain and design")
     args = ap.parse_args()
 
     ric = [make_case(cls, dom, des, i, args.seed)
@@ -367,6 +593,7 @@ def main():
                         gwell = en if gwell is None else max(gwell, en)
                 print(f"{cls:<11}{dom:>4}{des:>8}{len(sel):>6}{fmt(gerr):>10}{fmt(res):>10}{fmt(excess if res and res > 1e-12 else None):>10}{fmt(gwell):>10}{fmt(sres):>10}"
                       f"{refused:>9}{sp_bad:>7}{both:>8}{wrong_ref:>10}")
+    hp_table(ric, ours, args.hp_both_starts, args.hp_nmax, args.hp_per_group)
     print()
     print("Eigenvalues of the scaled A_s = T A T^-1 (T = diag(logspace(-4,4))), error vs numpy eig of the unscaled A")
     print(f"{'dom':<5}{'cases':>6}{'ours worst':>12}{'numpy(A_s) worst':>18}{'ours refused':>14}")
@@ -435,6 +662,15 @@ def main():
     print("vs sp+N = worst gain error against scipy's X refined by Newton steps in numpy/scipy;")
     print("sp resid = worst of scipy's X where stabilizing; ours ref = our refusals; sp bad = scipy non-stabilizing")
     print("or failed; both ok = cases compared; ref&sp ok = our refusals where scipy found a stabilizing X.")
+    print(f"high-precision table: subset = first <= {args.hp_per_group} cases with n <= {args.hp_nmax}; X_hp = stabilizing solution in")
+    print(f"mpmath ({HP_DPS} digits) by Newton-Kleinman (continuous) / Newton-Hewer (discrete) from scipy's X")
+    print("(ours where scipy's is not stabilizing), Lyapunov/Stein steps as symmetric Kronecker systems")
+    print(f"(mpmath.lu_solve), stopped at relative residual < {HP_TOL:.0e}; hp ok = converged and stabilizing;")
+    print(f"no conv = not converged in {HP_STEPS} steps, singular step, or no stabilizing start; not stab = converged")
+    print("to a non-stabilizing X; ours-hp / scipy-hp = worst ||K-K_hp||/||K_hp|| where that solver is")
+    print("stabilizing; ours-sp = worst ||K_ours-K_scipy||/||K_scipy|| on the same subset; sp bad = scipy")
+    print("non-stabilizing in the subset; steps = most Newton steps; starts = worst ||X_hp(ours)-X_hp(scipy)||/")
+    print("||X_hp|| with --hp-both-starts (the iteration also run from our X), else '-'.")
     if args.show_refusals:
         for cid, msg in refusal_msgs:
             print(f"{cid}: {msg}")
