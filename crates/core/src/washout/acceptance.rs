@@ -200,14 +200,6 @@ impl Assessment {
     pub fn accepted(&self) -> bool {
         self.rejections.is_empty()
     }
-
-    /// The first rejection as an [`Error::Rejected`], or Ok.
-    pub fn into_result(self) -> Result<Vec<Warning>> {
-        match self.rejections.into_iter().next() {
-            Some(r) => Err(Error::Rejected(r)),
-            None => Ok(self.warnings),
-        }
-    }
 }
 
 /// Checks a controller's [`Diagnostics`] (of `plant` with it) against `policy`.
