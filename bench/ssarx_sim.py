@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Seeded closed-loop SISO data for the SSARX benchmarks, and the CSV writer (DESIGN.md §2).
+"""Seeded closed-loop SISO data for the SSARX benchmarks, and the CSV writer (docs/formats.md).
 
 The plants are ARMAX models in the delay operator q⁻¹,
     a(q) y(k) = b(q) u(k) + c(q) e(k),      a, c monic, b(0) = 0 (no direct term),

@@ -1,6 +1,6 @@
 """Writes the example models of examples/ (run from the repo root: python3 examples/make_examples.py).
 
-pendulum.json     the inclined-rail pendulum of DESIGN.md §4 alone: force F (N) -> θ (rad),
+pendulum.json     the inclined-rail pendulum of docs/plant.md alone: force F (N) -> θ (rad),
                   minimal 2nd-order model [θ−α, θ̇], ZOH at 20 ms (needs numpy, scipy).
 pendulum_ct.json  the same, continuous time.
 mimo.json         two carts coupled by springs, both forces in, both positions out, lightly

@@ -20,7 +20,7 @@ pub enum ActuatorArg {
 pub enum OperatorArg {
     /// The person at the mouse.
     Human,
-    /// The reference simulated operator of DESIGN.md §5 (force actuator).
+    /// The reference simulated operator of docs/operator.md (force actuator).
     Simulated,
 }
 

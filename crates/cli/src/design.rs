@@ -23,7 +23,7 @@ pub enum Method {
 
 #[derive(Args)]
 pub struct DesignArgs {
-    /// Plant model (JSON, DESIGN.md §2).
+    /// Plant model (JSON, docs/formats.md).
     pub plant: PathBuf,
     /// Output controller file (JSON).
     #[arg(short = 'o', long = "output")]

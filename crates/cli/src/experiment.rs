@@ -24,7 +24,7 @@ pub struct ExperimentArgs {
     /// Output folder.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
-    /// Operator parameters (JSON; any subset of the fields of DESIGN.md §5, e.g.
+    /// Operator parameters (JSON; any subset of the fields of docs/operator.md, e.g.
     /// `{"delay": 0.2, "k_phi": 5.0}`; the others keep their defaults).
     #[arg(long, value_name = "FILE.json")]
     pub operator: Option<PathBuf>,

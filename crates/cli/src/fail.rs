@@ -1,4 +1,4 @@
-//! Mapping of errors to the one-line message and exit status of DESIGN.md §3.
+//! Mapping of errors to the one-line message and exit status of docs/formats.md.
 
 use washout_core::Error;
 

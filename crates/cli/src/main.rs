@@ -1,4 +1,4 @@
-//! The `washout` command-line tool: a thin shell over `washout-core` (DESIGN.md §3).
+//! The `washout` command-line tool: a thin shell over `washout-core` (docs/formats.md).
 //!
 //! Errors go to stderr as one line `error: …`; exit status 2 for bad usage or bad input,
 //! 1 for a numerical failure, 0 on success. Output files are written atomically.

@@ -1,4 +1,4 @@
-//! End-to-end tests of the `washout` binary against the contract of DESIGN.md §2–3:
+//! End-to-end tests of the `washout` binary against the contract of docs/formats.md:
 //! `washout design` and `washout inspect`, their outputs (checked with `washout-core`, not
 //! against recorded text), their one-line errors and exit statuses (2 bad usage or input,
 //! 1 numerical failure), and the file rules (atomic writes, no overwrite without --force,

@@ -116,7 +116,7 @@
       ? `v: simulated operator's force (N)` : `v: your command (${units[0]})`;
     $("u-label").textContent = `u: support input (${units[1]})`;
     $("hint").textContent = s.driver === "simulated"
-      ? "The simulated operator of DESIGN.md §5 is balancing. Switch support on, record, then identify and redesign."
+      ? "The simulated operator of docs/operator.md is balancing. Switch support on, record, then identify and redesign."
       : (s.actuator === "servo" ? "Move the mouse over the rail: the cart follows it. Keep the pendulum upright."
         : "Mouse left/right of the centre pushes the cart with a force (2 N per metre). Keep the pendulum upright.");
   }

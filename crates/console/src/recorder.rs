@@ -16,7 +16,7 @@ use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// CSV header; one row per sample, every cell a number (DESIGN.md §2 time-series format, so
+/// CSV header; one row per sample, every cell a number (docs/formats.md time-series format, so
 /// `washout identify` reads it directly). `t` is the session's simulated time (s), which
 /// pauses while a trial waits for the mouse or after a fall; `simulated` is 1 when the
 /// simulated operator drives, `force` 1 for the force actuator (0: position servo); `support`,

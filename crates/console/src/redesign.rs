@@ -2,7 +2,7 @@
 //! closed-loop data (input u with its excitation, output θ), the modal LQG washout design of the
 //! experiment, and the checks of [`washout_sim::experiment::checked_design`] before anything is
 //! applied, plus a cross-check: the closed loop must also be stable on the models identified
-//! from each half of the recording (DESIGN.md §6: checks on the identified model alone are not
+//! from each half of the recording (docs/experiment.md: checks on the identified model alone are not
 //! enough; a synthetic person for whom a design passed them and still doubled the vibration is
 //! in `tests/servo_operator.rs`). Runs off the real-time thread; a refusal says why.
 
@@ -33,7 +33,7 @@ pub struct RedesignConfig {
     pub order: usize,
     pub past: usize,
     pub future: usize,
-    /// Modes with |1 − λ| below this are left alone by the design (DESIGN.md §6).
+    /// Modes with |1 − λ| below this are left alone by the design (docs/experiment.md).
     pub keep: f64,
     /// Samples dropped at the start of every recorded segment (s): the transient of a reset.
     pub skip_s: f64,
@@ -65,7 +65,7 @@ pub struct ControllerInfo {
     /// Where it came from, one line.
     pub label: String,
     pub actuator: ActuatorKind,
-    /// The discrete controller, u = K(z) θ (positive feedback, DESIGN.md §1).
+    /// The discrete controller, u = K(z) θ (positive feedback, docs/conventions.md).
     pub controller: StateSpace,
     /// Controller poles.
     pub poles: Vec<C64>,
@@ -345,7 +345,7 @@ impl RedesignJob {
 }
 
 /// The initial controller for the simulated operator: 20 s of the reference operator of
-/// DESIGN.md §5 under manual control with the 0.05 N excitation, SSARX and the checked design,
+/// docs/operator.md under manual control with the 0.05 N excitation, SSARX and the checked design,
 /// exactly the first step of `washout experiment` (seeded, so every start gives the same one).
 pub fn bootstrap_force_controller(seed: u64, cfg: &RedesignConfig) -> Result<ControllerInfo, String> {
     let plant = InclinedPendulum::default();

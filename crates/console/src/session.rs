@@ -1,4 +1,4 @@
-//! One console session, sample by sample, free of clocks and sockets: the plant of DESIGN.md §4
+//! One console session, sample by sample, free of clocks and sockets: the plant of docs/plant.md
 //! driven by the person's mouse (or the reference operator of §5), the washout support with its
 //! bumpless fade and supervisor, the recording for identification and the per-segment metrics.
 //!
@@ -25,7 +25,7 @@ use washout_sim::sampled::Supervisor;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ActuatorKind {
-    /// The mouse position is the cart's position command (position servo, DESIGN.md §4).
+    /// The mouse position is the cart's position command (position servo, docs/plant.md).
     Servo,
     /// The mouse position is a force along the rail (the paper's experiment).
     Force,
@@ -37,7 +37,7 @@ pub enum ActuatorKind {
 pub enum Driver {
     /// The person at the mouse.
     Human,
-    /// The reference simulated operator of DESIGN.md §5 (force actuator; the mouse is ignored).
+    /// The reference simulated operator of docs/operator.md (force actuator; the mouse is ignored).
     Simulated,
 }
 

@@ -1,4 +1,4 @@
-//! The supervisors of the support (DESIGN.md §6: a design must be checked before it is applied,
+//! The supervisors of the support (docs/experiment.md: a design must be checked before it is applied,
 //! and the loop still needs a supervisor that fades u out when things go wrong):
 //!
 //! * the **envelope**: |θ − α| or |x| beyond the limits of [`Supervisor`] (the experiment's);

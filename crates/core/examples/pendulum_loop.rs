@@ -9,7 +9,7 @@ use washout_core::washout::{self, DesignSpec, ObserverChoice, StateFeedbackChoic
 use washout_core::{StateSpace, C64};
 
 fn main() -> washout_core::Result<()> {
-    // DESIGN.md §4, minimal model [θ − α, θ̇], force input: θ/F = −5.8949/(s² − 17.105).
+    // docs/plant.md, minimal model [θ − α, θ̇], force input: θ/F = −5.8949/(s² − 17.105).
     let pc = StateSpace::continuous(
         DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 17.105, 0.0]),
         DMatrix::from_row_slice(2, 1, &[0.0, -5.8949]),

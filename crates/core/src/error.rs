@@ -77,7 +77,7 @@ pub enum Error {
     /// Any other invalid argument, described in words.
     #[error("invalid argument: {0}")]
     Invalid(String),
-    /// A malformed model file (JSON of DESIGN.md §2).
+    /// A malformed model file (JSON of docs/formats.md).
     #[error("model format: {0}")]
     Format(String),
 }

@@ -1,4 +1,4 @@
-//! The JSON model format of DESIGN.md §2, as strings (reading and writing files is the
+//! The JSON model format of docs/formats.md, as strings (reading and writing files is the
 //! caller's business).
 //!
 //! Matrices are arrays of rows; `dt` absent or `null` means continuous time; an empty `a`
@@ -12,7 +12,7 @@ use crate::lti::{Domain, StateSpace};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-/// A model file: a state-space system plus the optional fields of DESIGN.md §2.
+/// A model file: a state-space system plus the optional fields of docs/formats.md.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelFile {
     pub system: StateSpace,

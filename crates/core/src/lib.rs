@@ -16,13 +16,13 @@
 //!   F and L (poles, LQR/Kalman, modal), design diagnostics, and the baselines (8)/(9) and
 //!   delayed feedback control.
 //! * [`runtime`] — the allocation-free real-time controller `step(y) -> u`.
-//! * [`format`] — the JSON model format of DESIGN.md §2 (strings in, strings out; no files).
+//! * [`format`] — the JSON model format of docs/formats.md (strings in, strings out; no files).
 //!
 //! No Rust crate does washout design or trustworthy Riccati / Lyapunov / MIMO pole placement;
 //! those are written here on top of nalgebra's Schur, SVD, QR and matrix exponential, and faer's QZ.
 //! Nothing in this crate touches files, terminals or networks.
 //!
-//! ## Conventions (DESIGN.md §1)
+//! ## Conventions (docs/conventions.md)
 //! Plant `x⁺ = A x + B u`, `y = C x + D u`; controller `w⁺ = Â w + B̂ y`, `u = Ĉ w + D̂ y`:
 //! **positive feedback**, `u = K y`. State-feedback and observer gains F, L are chosen so that
 //! `A + B F` and `A + L C` are stable (so `F = −K` of python-control's `place`/`lqr`).

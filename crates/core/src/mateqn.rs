@@ -77,7 +77,7 @@
 //!   `dlyap(A, Q)`, scipy `solve_discrete_lyapunov(A, Q)`), and the CARE / DARE of [`care`] and
 //!   [`dare`] (scipy `solve_continuous_are` / `solve_discrete_are` with `s`).
 //! * [`RiccatiSolution::gain`] is python-control's K: `A − B K` is the stable closed loop.
-//! * [`Lqr::f`] and [`Kalman::l`] follow DESIGN.md §1: **`A + B F` and `A + L C` are stable**,
+//! * [`Lqr::f`] and [`Kalman::l`] follow docs/conventions.md: **`A + B F` and `A + L C` are stable**,
 //!   so `F = −K_lqr` and `L = −L_lqe` of python-control.
 //! * R must be symmetric positive definite, Q symmetric (it need not be semidefinite); a
 //!   missing cross term S means zero.

@@ -41,7 +41,7 @@
 //! without the rounding a badly scaled A + B F would add. The observer gain is the dual
 //! placement of (Aᵀ, Cᵀ), balanced the same way.
 //!
-//! **Sign convention** (DESIGN.md §1): [`place`] returns F with `eig(A + B F)` = the requested
+//! **Sign convention** (docs/conventions.md): [`place`] returns F with `eig(A + B F)` = the requested
 //! poles, i.e. `F = −K` of `scipy.signal.place_poles` / python-control's `place`;
 //! [`place_observer`] returns L with `eig(A + L C)` = the requested poles.
 //!

@@ -104,7 +104,7 @@ fn compare_freq(what: &str, case: &str, s: &StateSpace, omega: &[f64], freq: &Va
     }
 }
 
-/// DESIGN.md §4: the linearized inclined-rail pendulum, θ/F = −5.8949/(s² − 17.105), its
+/// docs/plant.md: the linearized inclined-rail pendulum, θ/F = −5.8949/(s² − 17.105), its
 /// ZOH poles 1.08623, 0.92061, 1, 1 at 20 ms and scipy's ZOH/Tustin matrices.
 #[test]
 fn pendulum_linearization_and_discretization() {
@@ -112,7 +112,7 @@ fn pendulum_linearization_and_discretization() {
     let g = sys(p);
     let h = p["h"].as_f64().unwrap();
     let (nb, da) = (p["tf_num_b"].as_f64().unwrap(), p["tf_den_a"].as_f64().unwrap());
-    // The figures quoted in DESIGN.md §4 (rounded there to 5 significant digits).
+    // The figures quoted in docs/plant.md (rounded there to 5 significant digits).
     assert!((nb + 5.8949).abs() < 1e-4 && (da - 17.105).abs() < 1e-3, "{nb} {da}");
     // θ/F of the 4-state model is exactly nb/(s² − da): compare G(jω) with the formula.
     compare_freq(
@@ -157,7 +157,7 @@ fn pendulum_linearization_and_discretization() {
         let back = gd.d2c(method).unwrap();
         compare_sys(&format!("pendulum d2c(c2d) {key}"), "pendulum", &back, &g, TOL);
     }
-    // The numbers of DESIGN.md §4 (5 decimals).
+    // The numbers of docs/plant.md (5 decimals).
     let zp = g.c2d(h, Discretization::Zoh).unwrap().poles().unwrap();
     let quoted = [
         C64::new(0.92061, 0.0),

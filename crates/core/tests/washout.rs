@@ -1,5 +1,5 @@
 //! Property tests of the washout design (Theorems 1/2, eqs. 13, 21, 23, Remark 1) over seeded
-//! random plants, and the rejections of DESIGN.md §1.
+//! random plants, and the rejections of docs/conventions.md.
 
 mod common;
 
@@ -558,7 +558,7 @@ fn rejections_of_design_md_section_1() {
     ));
 }
 
-/// The stand-alone pendulum of DESIGN.md §4: a stabilizing washout controller must itself be
+/// The stand-alone pendulum of docs/plant.md: a stabilizing washout controller must itself be
 /// unstable with an odd number of real poles above 1 (det(I − A_d) < 0).
 #[test]
 fn pendulum_alone_needs_an_unstable_washout_controller() {

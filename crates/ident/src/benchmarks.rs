@@ -11,7 +11,7 @@
 //! `x(k+1) = A x + B u + K e`, `y = C x + e`, `e ~ N(0, Σ_e)` white, D = 0, in a loop
 //! `w(k+1) = Â w + B̂ y`, `u = s·(Ĉ w + D̂ y) + r` with a white reference / excitation
 //! `r ~ N(0, Σ_r)` and the sign `s` of the source (−1: textbook negative feedback u = r − C(z) y;
-//! +1: the paper's positive feedback u = K(z) y, DESIGN.md §1).
+//! +1: the paper's positive feedback u = K(z) y, docs/conventions.md).
 
 use nalgebra::{DMatrix, DVector};
 use washout_core::lti::Discretization;
@@ -311,7 +311,7 @@ pub fn mimo(past: usize, future: usize) -> Result<Case> {
     Ok(case)
 }
 
-/// Case 3: the shape of the manual control system (operator + pendulum, DESIGN.md §5: stable,
+/// Case 3: the shape of the manual control system (operator + pendulum, docs/operator.md: stable,
 /// poorly damped at 0.73 Hz, ζ = 0.1), here as the 2nd-order force → angle plant
 /// 0.3 ω² / (s² + 2ζω s + ω²) rad/N sampled with ZOH at 20 ms, in Kalman innovation form
 /// (remnant 0.1 N on the input, encoder noise 0.002 rad on y), under a washout controller

@@ -1,4 +1,4 @@
-//! The time-series CSV format of DESIGN.md §2, read as a stream.
+//! The time-series CSV format of docs/formats.md, read as a stream.
 //!
 //! One header row of column names, one row per sample, `,` separated; columns are chosen by
 //! name; an optional `t` column holds time in seconds (its spacing gives the sampling time and

@@ -4,7 +4,7 @@
 //!
 //! * [`data`] — [`IoData`], a typed input–output record (one experiment), and combining
 //!   several experiments without gluing their boundaries together;
-//! * [`csvio`] — the CSV format of DESIGN.md §2, read as a stream (memory independent of length);
+//! * [`csvio`] — the CSV format of docs/formats.md, read as a stream (memory independent of length);
 //! * [`cov`] — the one-pass accumulator of the square-root form of the stacked past/future
 //!   window data every method here is computed from: the triangular factor R (RᵀR = the
 //!   stacked covariance, which is never formed), per-experiment detrending, scaling to unit RMS;

@@ -4,7 +4,7 @@
 //! 2. an identification record of `ident_duration` s with a small white excitation on u (the
 //!    paper: little usable data near the operating point without support), SSARX;
 //! 3. the initial washout design (modal LQG that leaves the modes with |1 − λ| < 0.03 alone,
-//!    DESIGN.md §6), checked before it is applied, and a supported run with excitation whose
+//!    docs/experiment.md), checked before it is applied, and a supported run with excitation whose
 //!    closed-loop record feeds SSARX (without excitation u would be a linear function of past
 //!    θ, and the closed-loop data would not identify anything);
 //! 4. the redesign from the closed-loop model and a final run;
@@ -30,7 +30,7 @@ use washout_core::StateSpace;
 use washout_ident::subspace::{identify, Options};
 use washout_ident::IoData;
 
-/// Settings of the procedure (defaults: DESIGN.md §6).
+/// Settings of the procedure (defaults: docs/experiment.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExperimentConfig {
     pub seed: u64,
@@ -106,7 +106,7 @@ fn record(r: &RunResult, from: usize, dt: f64) -> Option<IoData> {
     .ok()
 }
 
-/// Observer measurement weight of the modal LQG design (the experiment's, DESIGN.md §6).
+/// Observer measurement weight of the modal LQG design (the experiment's, docs/experiment.md).
 pub const OBSERVER_R: f64 = 0.1;
 
 /// Modal LQG washout design with state weight `q` and observer measurement weight `r_obs`.
@@ -198,7 +198,7 @@ fn is_margin(r: &acceptance::Rejection) -> bool {
 }
 
 /// The conventional observer-based controller with the same F and L: x̂⁺ = (A + BF + LC + LDF)
-/// x̂ − L y, u = F x̂ (positive feedback u = K y, DESIGN.md §1). Its K(1) ≠ 0.
+/// x̂ − L y, u = F x̂ (positive feedback u = K y, docs/conventions.md). Its K(1) ≠ 0.
 pub fn conventional(model: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> washout_core::Result<StateSpace> {
     let (a, b, c, d) = (model.a(), model.b(), model.c(), model.d());
     let ak = a + b * f + l * c + l * d * f;

@@ -2,10 +2,10 @@
 //!
 //! Simulation for the paper's Section V experiment:
 //!
-//! * [`plant`] — the nonlinear cart–pendulum on a rail inclined at α (DESIGN.md §4), with force,
+//! * [`plant`] — the nonlinear cart–pendulum on a rail inclined at α (docs/plant.md), with force,
 //!   acceleration and position-servo actuators, a finite rail, fixed-step RK4 with the input held
 //!   over each sample, its energy and its linearization;
-//! * [`operator`] — the reference simulated human operator of DESIGN.md §5 (delay line, muscle
+//! * [`operator`] — the reference simulated human operator of docs/operator.md (delay line, muscle
 //!   lag, trim adaptation, observation noise, motor remnant, tremor), seeded and reproducible;
 //! * [`sampled`] — the 20 ms sampled loop with an optional real-time support controller,
 //!   excitation and a supervisor; [`metrics`] — RMS(θ − α), std(v), mean u, the dominant

@@ -1,4 +1,4 @@
-//! The reference simulated operator of DESIGN.md §5: a delayed state-feedback operator with
+//! The reference simulated operator of docs/operator.md: a delayed state-feedback operator with
 //! acceleration feedback, muscle lag, trim adaptation, observation noise, motor remnant and
 //! tremor, sampled at h with a delay line of N = τ/h samples.
 //!
@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::collections::VecDeque;
 
-/// Operator parameters (DESIGN.md §5 defaults). Deserializable from JSON with any subset of
+/// Operator parameters (docs/operator.md defaults). Deserializable from JSON with any subset of
 /// the fields (the others keep their defaults), e.g. `{"delay": 0.2, "k_phi": 5.0}`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -1,4 +1,4 @@
-//! The cart and pendulum on an inclined rail (DESIGN.md §4).
+//! The cart and pendulum on an inclined rail (docs/plant.md).
 //!
 //! Rail at angle α above horizontal; x is the cart position along the rail, θ the pendulum
 //! angle from the rail's normal (the pendulum is vertical at θ = α). With J′ = J + m l²:

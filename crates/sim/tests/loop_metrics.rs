@@ -42,7 +42,7 @@ fn manual_control_has_the_reference_character() {
     f.sort_by(f64::total_cmp);
     z.sort_by(f64::total_cmp);
     eprintln!("dominant frequency median {:.3} Hz, damping median {:.3}", f[5], z[5]);
-    // DESIGN.md §5: spectral peak ≈ 0.7 Hz (reference 0.68–0.73 Hz), damping ≈ 0.1.
+    // docs/operator.md: spectral peak ≈ 0.7 Hz (reference 0.68–0.73 Hz), damping ≈ 0.1.
     assert!((0.55..0.9).contains(&f[5]), "{f:?}");
     assert!((0.03..0.3).contains(&z[5]), "{z:?}");
     assert!(ms.iter().all(|m| m.mean_u_last30 == 0.0 && m.interventions == 0));

@@ -1,5 +1,5 @@
-//! The plant against its physics (DESIGN.md §4) and the reference operator against the
-//! statistics DESIGN.md §5 reports for `reference/operator_sim.py`.
+//! The plant against its physics (docs/plant.md) and the reference operator against the
+//! statistics docs/operator.md reports for it without support.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -98,7 +98,7 @@ fn linearization_matches_design_md_and_the_simulator() {
     }
 }
 
-/// 20 seeds × 60 s of manual control: DESIGN.md §5 reports 20/20 upright, RMS(θ − α) ≈ 0.026
+/// 20 seeds × 60 s of manual control: docs/operator.md reports 20/20 upright, RMS(θ − α) ≈ 0.026
 /// rad (0.023–0.029), std(v) ≈ 0.16 N, max |x| ≈ 0.26 m for the Python reference.
 #[test]
 fn reference_operator_statistics() {

@@ -3,7 +3,7 @@
 //! specification that moves only selected modes and leaves the others — in particular the
 //! slow modes near s = 0 / z = 1 — exactly where they are.
 //!
-//! Why modal (DESIGN.md §6): a mode of the plant near z = 1 that F or L moves turns into a
+//! Why modal (docs/experiment.md): a mode of the plant near z = 1 that F or L moves turns into a
 //! controller pole near z = 1, beside the blocking zero at z = 1; u then washes out only over
 //! that pole's long time constant and the operator fights a bias in the meantime.
 //!
@@ -56,7 +56,7 @@ pub enum ObserverChoice {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModeSelection {
     /// Modes closer than this to the steady-state point (|1 − λ| discrete, |s| continuous) are
-    /// never moved unless they are unstable. Default 0.03 (DESIGN.md §6).
+    /// never moved unless they are unstable. Default 0.03 (docs/experiment.md).
     pub keep_near_steady_state: f64,
     /// Move only modes whose damping ratio is below this (lightly damped ones); `None` moves
     /// every mode that is not kept. Unstable modes are always moved.

@@ -10,7 +10,7 @@
 //!   [`diagnostics`] attached.
 //! * [`baselines`] — washout-filter aided controllers (8)/(9) and delayed feedback control.
 //!
-//! Conventions (DESIGN.md §1): positive feedback u = K y; A + BF and A + LC stable. Then the
+//! Conventions (docs/conventions.md): positive feedback u = K y; A + BF and A + LC stable. Then the
 //! closed loop has the poles eig(A + BF) ∪ eig(A + LC) and K(1) = 0 (discrete) / K(0) = 0
 //! (continuous), so u → 0 at steady state whatever the unknown operating point ỹ (eqs. 4, 7).
 //!
