@@ -127,6 +127,7 @@ WASHOUT_VARIANTS = [
     ("prediction", ["--focus", "prediction"], True),
     ("simulation", ["--focus", "simulation"], True),
     ("auto", ["--focus", "simulation"], False),
+    ("auto-prediction", ["--focus", "prediction"], False),
     ("default", [], False),
 ]
 

@@ -30,6 +30,8 @@ pub enum MethodArg {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum FocusArg {
+    /// Prediction when the data look closed-loop, else simulation.
+    Auto,
     /// One-step prediction error, K free (consistent under feedback).
     Prediction,
     /// Simulation (output) error, K = 0 (open-loop data).
@@ -78,8 +80,10 @@ pub struct IdentifyArgs {
     #[arg(long)]
     pub no_feedthrough: bool,
     /// What the refinement minimizes: the one-step prediction error with K free
-    /// (closed-loop data, the default) or the simulation error with K = 0 (open-loop data).
-    #[arg(long, value_enum, default_value_t = FocusArg::Prediction)]
+    /// (closed-loop data) or the simulation error with K = 0 (open-loop data); `auto` (the
+    /// default) takes prediction when the input is correlated with past residuals, else
+    /// simulation, and says which.
+    #[arg(long, value_enum, default_value_t = FocusArg::Auto)]
     pub focus: FocusArg,
     /// Refinement after the subspace step: prediction-error minimization (`pem`) or `none`
     /// (the pure subspace estimate).
@@ -180,8 +184,9 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
             Feedthrough::Auto
         },
         focus: match args.focus {
-            FocusArg::Prediction => Focus::Prediction,
-            FocusArg::Simulation => Focus::Simulation,
+            FocusArg::Auto => None,
+            FocusArg::Prediction => Some(Focus::Prediction),
+            FocusArg::Simulation => Some(Focus::Simulation),
         },
         refine: args.refine == RefineArg::Pem,
         holdout: args.holdout,
@@ -263,11 +268,16 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
         .map(|c| format!("{c:.4}"))
         .collect();
     let _ = writeln!(o, "canonical correlations: {}", cc.join(", "));
+    let _ = writeln!(o, "focus: {}", est.choice.focus);
     let _ = writeln!(o, "order: {} — {}", id.order, id.order_choice.explanation);
     if !est.choice.candidates.is_empty() {
         let _ = writeln!(
             o,
-            "held-out scores ({}; fit % per output, subspace -> refined):",
+            "held-out {} fits ({}; % per output, subspace -> refined; paired squared-error difference to the best ± its standard error):",
+            match est.choice.score_focus {
+                Focus::Prediction => "one-step prediction",
+                Focus::Simulation => "simulation",
+            },
             est.choice.holdout
         );
         for c in &est.choice.candidates {
@@ -277,9 +287,12 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
                 .as_ref()
                 .map_or(String::new(), |e| format!(" -> {}", fit_list(&e.fit)));
             let svc = c.svc.map_or(String::new(), |s| format!(", SVC {s:.4}"));
+            let paired = c
+                .versus_best
+                .map_or(String::new(), |p| format!(", {:+.2e} ± {:.2e}", p.mean, p.std_error));
             let _ = writeln!(
                 o,
-                "  order {:>2}, D {}: {sub}{refd}{svc}",
+                "  order {:>2}, D {}: {sub}{refd}{svc}{paired}",
                 c.order,
                 if c.feedthrough { "free" } else { "= 0" }
             );

@@ -94,19 +94,25 @@ fn identifies_a_closed_loop_and_writes_model_report_plot() {
     let squared = number_after(&report, "(the normal equations would have ");
     assert!(kappa > 1.0 && kappa < 1e8, "condition number {kappa}");
     assert!((squared / (kappa * kappa) - 1.0).abs() < 0.01, "{squared} vs {kappa}^2");
+    // The past is chosen on held-out data among candidates that include the past of the
+    // rho(A - KC)^p < 0.02 rule, which the line reports with its rho and rho^p.
     let past_line = report.lines().find(|l| l.starts_with("past: ")).expect("a past line");
-    assert!(past_line.contains("chosen so that"), "{past_line}");
-    let rho = number_after(past_line, "rho = ");
-    let rho_p = number_after(past_line, "rho^p = ");
-    let past = number_after(past_line, "past: past ") as i32;
+    assert!(past_line.contains("the smallest held-out"), "{past_line}");
+    let rule = &past_line[past_line.find("rule gives past ").expect("the rule's past")..];
+    let rho = number_after(rule, "rho = ");
+    let rho_p = number_after(rule, "rho^p = ");
+    let rule_past = number_after(rule, "rule gives past ") as i32;
     assert!(
-        rho_p < 0.02 && (rho.powi(past) - rho_p).abs() < 0.01 * rho_p,
+        rho_p < 0.02 && (rho.powi(rule_past) - rho_p).abs() < 0.01 * rho_p,
         "{past_line}"
     );
+    let past = number_after(past_line, "past: past ") as usize;
+    let tried = &past_line[past_line.find("best error: ").expect("the pasts tried")..];
+    assert!(tried.contains(&format!(" {past}: ")), "{past_line}");
     // The true predictor A − KC = [0.7 −1.1; 0.7 −0.15] has eigenvalues 0.275 ± 0.768i
     // (|z| = 0.8155): the identified rho is close, and the true rho^p is below 0.02 too.
     assert!((rho - 0.8155).abs() < 0.03, "{past_line}");
-    assert!(0.8155f64.powi(past) < 0.02, "{past_line}");
+    assert!(0.8155f64.powi(rule_past) < 0.02, "{past_line}");
     let svg = std::fs::read_to_string(dir.path().join("m.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("measured"));
     // Existing outputs are not replaced without --force.

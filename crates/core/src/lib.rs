@@ -15,6 +15,7 @@
 //! * [`washout`] — Definitions 2/3, Theorems 1/2 (eqs. 13, 21, 23, Remark 1), ways to choose
 //!   F and L (poles, LQR/Kalman, modal), design diagnostics, and the baselines (8)/(9) and
 //!   delayed feedback control.
+//! * [`reduce`] — balanced truncation (square-root method) with its Hankel singular values.
 //! * [`runtime`] — the allocation-free real-time controller `step(y) -> u`.
 //! * [`format`] — the JSON model format of docs/formats.md (strings in, strings out; no files).
 //!
@@ -35,6 +36,7 @@ pub mod mateqn;
 mod optim;
 pub mod place;
 pub mod qz;
+pub mod reduce;
 pub mod runtime;
 pub mod washout;
 

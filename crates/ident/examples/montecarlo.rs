@@ -1,4 +1,5 @@
-//! Monte Carlo of closed-loop identification accuracy: SSARX against the open-loop CVA on the
+//! Monte Carlo of closed-loop identification accuracy: SSARX, SSARX refined by prediction-error
+//! minimization (`SSARX+PEM`, [`washout_ident::pem`], K free) and the open-loop CVA on the
 //! same closed-loop data, for three cases (see `src/benchmarks.rs`): Verhaegen's (1993)
 //! closed-loop example, a lightly damped MIMO plant under static output feedback, and a
 //! manual-control-like plant under a washout controller.
@@ -123,7 +124,8 @@ fn main() {
     };
     let ssarx = |c: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>| benchmarks::estimate_poles(Method::Ssarx, c, u, y);
     let cva = |c: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>| benchmarks::estimate_poles(Method::Cva, c, u, y);
-    let estimators: [Estimator<'_>; 2] = [("SSARX", &ssarx), ("CVA", &cva)];
+    let refined = |c: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>| benchmarks::estimate_refined_poles(c, u, y);
+    let estimators: [Estimator<'_>; 3] = [("SSARX", &ssarx), ("SSARX+PEM", &refined), ("CVA", &cva)];
 
     let start = Instant::now();
     let mut md = vec![benchmarks::markdown_header()];
@@ -191,7 +193,7 @@ fn main() {
         }
     }
     let total = start.elapsed().as_secs_f64();
-    println!("# Closed-loop identification Monte Carlo: SSARX vs open-loop CVA on the same data\n");
+    println!("# Closed-loop identification Monte Carlo: SSARX, SSARX+PEM and open-loop CVA on the same data\n");
     println!("{} runs per case, order and horizons as listed (past p = ARX order, future f), D = 0 known; total {total:.1} s.\n", args.runs);
     for n in &notes {
         println!("{n}");

@@ -2,10 +2,10 @@
 //! simulator of the loop, pole matching and the Monte Carlo statistics.
 //!
 //! Shared by `examples/montecarlo.rs` (the full Monte Carlo, one table) and
-//! `tests/closed_loop.rs` (a small version with assertions). The module depends only on
-//! `washout-core` and nalgebra: randomness comes from the caller as a standard-normal
-//! generator, and the estimators are closures, so neither a random-number crate nor this
-//! crate's own identification API is needed here.
+//! `tests/closed_loop.rs` (a small version with assertions). Randomness comes from the caller
+//! as a standard-normal generator and the estimators are closures, so no random-number crate
+//! is needed here; [`estimate_poles`] and [`estimate_refined_poles`] are the estimators the
+//! two use (SSARX or CVA, and SSARX refined by prediction-error minimization).
 //!
 //! Every case is an innovation-form plant (24)
 //! `x(k+1) = A x + B u + K e`, `y = C x + e`, `e ~ N(0, Σ_e)` white, D = 0, in a loop
@@ -685,6 +685,30 @@ pub fn estimate_poles(
         future: Some(case.future),
         ..Default::default()
     };
-    let id = crate::subspace::identify(&[data], &opts).map_err(|e| e.to_string())?;
+    let id = crate::subspace::identify(std::slice::from_ref(&data), &opts).map_err(|e| e.to_string())?;
     id.model.poles().map_err(|e| e.to_string())
+}
+
+/// Identifies one run of `case` by SSARX (its order and horizons), refines the model by
+/// prediction-error minimization ([`crate::pem`], [`crate::pem::Focus::Prediction`], K free,
+/// D = 0 as the case knows) and returns the poles of the refined model (the SSARX model's when
+/// the refinement kept it).
+pub fn estimate_refined_poles(case: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>) -> std::result::Result<Vec<C64>, String> {
+    use crate::pem::{self, Focus, RefineOptions, Status};
+    let data = crate::IoData::new(u.clone(), y.clone(), case.dt).map_err(|e| e.to_string())?;
+    let opts = crate::subspace::Options {
+        order: Some(case.order),
+        past: Some(case.past),
+        future: Some(case.future),
+        ..Default::default()
+    };
+    let id = crate::subspace::identify(std::slice::from_ref(&data), &opts).map_err(|e| e.to_string())?;
+    let ro = RefineOptions {
+        lags: 0,
+        ..RefineOptions::new(Focus::Prediction)
+    };
+    let record = vec![data];
+    let rf = pem::refine(&id.model, Some(&id.k), &record, Some(&id.means), &ro).map_err(|e| e.to_string())?;
+    let model = if matches!(rf.status, Status::Kept(_)) { &id.model } else { &rf.model };
+    model.poles().map_err(|e| e.to_string())
 }

@@ -1,25 +1,38 @@
-//! The whole estimation a careful engineer runs: subspace estimate, automatic order and
-//! feedthrough chosen on held-out data, prediction-error refinement.
+//! The whole estimation a careful engineer runs: subspace estimate, focus, horizons, order
+//! and feedthrough chosen on held-out data, prediction-error refinement.
 //!
-//! 1. **Held-out split.** With several experiments the last one is held out; with one, its
+//! 1. **Feedback check.** A subspace model with D free is identified on the whole record and
+//!    its one-step residuals are correlated with the input at lags 1…25 ([`Feedback`]): the
+//!    data look closed-loop when the input is correlated with past residuals.
+//! 2. **Focus** (when not given): prediction (one-step error, K free) on closed-loop data,
+//!    where it is consistent and a simulation error is not; simulation (output error, K = 0)
+//!    otherwise, the model that reproduces the output from the input alone.
+//! 3. **Held-out split.** With several experiments the last one is held out; with one, its
 //!    last `holdout` fraction (default 1/3). The automatic choices are scored there; the final
-//!    model is estimated on everything.
-//! 2. **Feedthrough** ([`Feedthrough::Auto`]): if the data look closed-loop (the input of a
-//!    D = 0 model correlated with its past residuals) *and* the input is correlated with the
-//!    residual within the sample, a direct term of the plant cannot be told from one of the
-//!    controller, and D = 0 is kept (the paper's plants are strictly proper; a free D would
-//!    absorb the controller's direct term). Otherwise D is estimated when it lowers the
-//!    held-out error by more than two standard errors of the error sum, 2·√(2/N_v).
-//! 3. **Order** (when not given): every order up to `max_order` is identified from the
-//!    factor of the estimation part and scored by its held-out error (one-step prediction,
-//!    or simulation in the simulation focus, initial states estimated); with refinement,
-//!    the three best of each feedthrough choice are refined on the estimation part and
-//!    scored again. The smallest order within 2·√(2/N_v) of the best score is chosen (the
-//!    canonical correlations' SVC criterion is reported beside it).
-//! 4. **Refinement** ([`crate::pem`]) of the full-record subspace model in the chosen focus.
+//!    model is estimated on everything. The held-out score is the one-step prediction error
+//!    on closed-loop data and the simulation error otherwise (which tests the input-to-output
+//!    dynamics a one-step predictor can hide behind K), initial states estimated.
+//! 4. **Past horizon** (without `past`): the pasts max(f − 1, 1), 1.5 f, 2 f, 3 f, 4 f and the
+//!    ρ(A − KC)^p rule's ([`subspace::identify_auto_past`]) are tried from one factor of the
+//!    estimation part; the past whose best subspace model (over orders and feedthrough) has the
+//!    smallest held-out score is used. (On the flexible robot arm record the ρ^p rule takes
+//!    the largest past the data allow, where the input is no longer persistently exciting.)
+//! 5. **Order and feedthrough** (when not given): every order up to `max_order`, with and
+//!    without D, is identified with that past, refined on the estimation part
+//!    ([`CANDIDATE_ITERATIONS`] iterations, enough to rank) and scored. Every candidate is
+//!    compared with the best one by the *paired* difference of their squared held-out errors,
+//!    whose standard error (long-run variance, [`Paired`]) cancels the error both models share.
+//!    The candidates within two standard errors of the best are the ones the held-out data
+//!    cannot tell apart; among them the order nearest the canonical correlations' SVC order
+//!    is chosen (the smaller at equal distance), D = 0 first. A direct term is therefore only
+//!    estimated when every model without it is significantly worse; on closed-loop data whose
+//!    input responds within the sample it is kept at 0 whatever the scores (a plant's direct
+//!    term cannot be told from the controller's).
+//! 6. **Refinement** ([`crate::pem`]) of the full-record subspace model in the focus, from
+//!    several starts in the simulation focus (its cost has local minima).
 
 use crate::error::{IdentError, Result};
-use crate::pem::{self, Evaluation, Evaluator, Focus, RefineOptions, Refined, Status};
+use crate::pem::{self, Evaluation, Evaluator, Focus, Paired, RefineOptions, Refined, Status};
 use crate::record::{Record, Segment};
 use crate::subspace::{self, Identified, Options};
 use crate::validate::{validate_record, Feedback};
@@ -43,7 +56,8 @@ pub struct EstimateOptions {
     /// The subspace step (its `feedthrough` is set from [`EstimateOptions::feedthrough`]).
     pub subspace: Options,
     pub feedthrough: Feedthrough,
-    pub focus: Focus,
+    /// The refinement's focus; None chooses it from the data (see the module docs).
+    pub focus: Option<Focus>,
     /// Refine by prediction-error minimization (default true).
     pub refine: bool,
     /// Fraction of a single record held out for the automatic choices (default 1/3).
@@ -55,7 +69,7 @@ impl Default for EstimateOptions {
         EstimateOptions {
             subspace: Options::default(),
             feedthrough: Feedthrough::Auto,
-            focus: Focus::Prediction,
+            focus: None,
             refine: true,
             holdout: 1.0 / 3.0,
         }
@@ -73,6 +87,21 @@ pub struct Candidate {
     pub refined: Option<Evaluation>,
     /// SVC value of the order (canonical correlations of the estimation part).
     pub svc: Option<f64>,
+    /// The paired comparison of its held-out errors with the best candidate's (when it was
+    /// compared: the candidates of smaller order than the chosen one, and the chosen one).
+    pub versus_best: Option<Paired>,
+}
+
+/// The model a candidate was scored with (refined when refined).
+struct Scored {
+    model: StateSpace,
+    k: DMatrix<f64>,
+}
+
+impl Scored {
+    fn pair(&self) -> (&StateSpace, Option<&DMatrix<f64>>) {
+        (&self.model, Some(&self.k))
+    }
 }
 
 impl Candidate {
@@ -83,10 +112,17 @@ impl Candidate {
 }
 
 /// What the automatic choices saw and decided.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Choice {
+    /// The focus, and why.
+    pub focus: String,
     /// The held-out part, in words (empty when nothing was chosen automatically).
     pub holdout: String,
+    /// The error the held-out scores measure (see the module docs).
+    pub score_focus: Focus,
+    /// The past horizon: how it was chosen, and the best held-out score of each past tried.
+    pub past: String,
+    pub pasts: Vec<(usize, Option<f64>)>,
     pub candidates: Vec<Candidate>,
     pub order: String,
     pub feedthrough: String,
@@ -96,6 +132,8 @@ pub struct Choice {
 /// its refinement, and the choices.
 #[derive(Debug, Clone)]
 pub struct Estimate {
+    /// The focus of the refinement (as asked, or chosen: [`Choice::focus`] says why).
+    pub focus: Focus,
     pub subspace: Identified,
     pub refined: Option<Refined>,
     pub choice: Choice,
@@ -122,24 +160,65 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
         )));
     }
     let lens = data.lengths()?;
-    let mut choice = Choice::default();
+    let mut choice = Choice {
+        focus: String::new(),
+        holdout: String::new(),
+        score_focus: Focus::Prediction,
+        past: String::new(),
+        pasts: Vec::new(),
+        candidates: Vec::new(),
+        order: String::new(),
+        feedthrough: String::new(),
+    };
     let auto_order = opts.subspace.order.is_none();
     let mut feed = match opts.feedthrough {
         Feedthrough::Estimate => Some(true),
         Feedthrough::Zero => Some(false),
         Feedthrough::Auto => None,
     };
+    // Feedback: the input correlated with past one-step residuals of a subspace model with
+    // D free (whose residuals carry no direct-term misfit).
+    let free = subspace::identify_record(
+        data,
+        dt,
+        &Options {
+            feedthrough: true,
+            ..opts.subspace.clone()
+        },
+    )?;
+    let (cross, band) = cross_correlations(data, &free, FEEDBACK_LAGS)?;
+    let feedback = Feedback::from_cross(&cross, band);
+    let closed_loop = free.model.ninputs() == 0 || feedback.seen();
+    let focus = match opts.focus {
+        Some(f) => {
+            choice.focus = format!("{} as asked", focus_name(f));
+            f
+        }
+        None if closed_loop => {
+            choice.focus = format!(
+                "{} (automatic): the data look closed-loop (the input is correlated with past residuals at {} of {} lags, largest {:.3} against the 99 % band {:.4}), where only the prediction error is consistent",
+                focus_name(Focus::Prediction),
+                feedback.outside,
+                feedback.tested,
+                feedback.largest,
+                feedback.band
+            );
+            Focus::Prediction
+        }
+        None => {
+            choice.focus = format!(
+                "{} (automatic): no feedback seen (the input is uncorrelated with past residuals: {} of {} lags outside the 99 % band, largest {:.3} against {:.4}), so the model is fitted to reproduce the output from the input alone (--focus prediction for the one-step predictor)",
+                focus_name(Focus::Simulation),
+                feedback.outside,
+                feedback.tested,
+                feedback.largest,
+                feedback.band
+            );
+            Focus::Simulation
+        }
+    };
     if feed.is_none() {
-        // The feedback / direct-term check: feedback from a model with D free (whose
-        // residuals carry no direct-term misfit), the within-sample response from D = 0.
-        let free = subspace::identify_record(
-            data,
-            dt,
-            &Options {
-                feedthrough: true,
-                ..opts.subspace.clone()
-            },
-        )?;
+        // The within-sample response, from the D = 0 model.
         let zero = subspace::identify_record(
             data,
             dt,
@@ -148,13 +227,15 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
                 ..opts.subspace.clone()
             },
         )?;
-        if let Some(why) = ambiguous_direct_term(data, &free, &zero)? {
+        if let Some(why) = ambiguous_direct_term(data, &feedback, &zero)? {
             choice.feedthrough = why;
             feed = Some(false);
         }
     }
     let mut order = opts.subspace.order;
-    if auto_order || feed.is_none() {
+    let auto_past = opts.subspace.past.is_none();
+    let mut past = opts.subspace.past;
+    if auto_order || feed.is_none() || auto_past {
         let total: usize = lens.iter().sum();
         let (head, tail, words) = split(&lens, total, opts.holdout);
         choice.holdout = words;
@@ -173,57 +254,116 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
             Some(f) => vec![f],
             None => vec![false, true],
         };
+        // The held-out score: one-step prediction under feedback (a simulation error is
+        // then biased), else the simulation error, which tests the input-to-output
+        // dynamics that a one-step predictor can hide behind K.
+        choice.score_focus = if focus == Focus::Simulation || closed_loop {
+            focus
+        } else {
+            Focus::Simulation
+        };
+        let (head_cov, chosen_past) = head_factor(&head_rec, dt, opts, &feeds, &judge, &mut choice)?;
+        if auto_past {
+            past = Some(chosen_past);
+        }
+        let mut models: Vec<Scored> = Vec::new();
         for &f in &feeds {
             let sub = Options {
                 feedthrough: f,
+                past: Some(chosen_past),
                 ..opts.subspace.clone()
             };
-            choice
-                .candidates
-                .extend(score_orders(&head_rec, &judge, dt, &sub, opts)?);
+            for (c, m) in score_orders(&head_rec, &judge, dt, &sub, opts, &head_cov, (focus, choice.score_focus))? {
+                choice.candidates.push(c);
+                models.push(m);
+            }
         }
-        let scores: Vec<f64> = choice.candidates.iter().filter_map(|c| c.score()).collect();
-        let best = scores.iter().copied().fold(f64::INFINITY, f64::min);
-        if best.is_finite() {
-            let slack = 2.0 * (2.0 / judge.samples().max(1) as f64).sqrt();
-            // Smallest order within the slack of the best; at equal order D = 0 first.
-            let mut pool: Vec<&Candidate> = choice
+        let best = (0..choice.candidates.len())
+            .filter(|&i| choice.candidates[i].score().is_some())
+            .min_by(|&a, &b| {
+                let s = |i: usize| choice.candidates[i].score().unwrap_or(f64::INFINITY);
+                s(a).total_cmp(&s(b))
+            });
+        if let Some(best) = best {
+            // The candidates the held-out data cannot tell from the best: the paired
+            // difference of squared errors within two standard errors. Among them, the order
+            // nearest the canonical correlations' SVC order (the smaller one at equal
+            // distance), D = 0 first.
+            for i in 0..choice.candidates.len() {
+                if i != best && choice.candidates[i].score().is_some() {
+                    choice.candidates[i].versus_best =
+                        judge.compare(models[i].pair(), models[best].pair(), choice.score_focus)?;
+                }
+            }
+            let equivalent = |i: usize| {
+                i == best
+                    || choice.candidates[i]
+                        .versus_best
+                        .is_some_and(|p| p.mean <= 2.0 * p.std_error)
+            };
+            let best_c = choice.candidates[best].clone();
+            let svc_order = choice
                 .candidates
                 .iter()
-                .filter(|c| c.score().is_some_and(|s| s <= best * (1.0 + slack)))
-                .collect();
-            pool.sort_by_key(|c| (c.order, c.feedthrough));
-            let pick = pool[0].clone();
+                .filter(|c| c.feedthrough == best_c.feedthrough)
+                .filter_map(|c| c.svc.map(|v| (v, c.order)))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map_or(best_c.order, |(_, n)| n);
+            let pick = (0..choice.candidates.len())
+                .filter(|&i| equivalent(i))
+                .min_by_key(|&i| {
+                    let c = &choice.candidates[i];
+                    (c.order.abs_diff(svc_order), c.order, c.feedthrough)
+                })
+                .unwrap_or(best);
+            let picked = choice.candidates[pick].clone();
             if auto_order {
+                let tied: Vec<String> = {
+                    let mut o: Vec<usize> = (0..choice.candidates.len())
+                        .filter(|&i| equivalent(i))
+                        .map(|i| choice.candidates[i].order)
+                        .collect();
+                    o.sort_unstable();
+                    o.dedup();
+                    o.iter().map(|n| n.to_string()).collect()
+                };
                 choice.order = format!(
-                    "order {} has the smallest held-out {} error within {:.1} % of the best ({})",
-                    pick.order,
-                    focus_word(opts.focus),
-                    100.0 * slack,
+                    "order {}: the smallest held-out {} error is order {}'s{}; the held-out data cannot tell orders {} from it (paired squared-error difference within two standard errors), and of these order {} is nearest the SVC order {svc_order} ({})",
+                    picked.order,
+                    focus_word(choice.score_focus),
+                    best_c.order,
+                    if best_c.feedthrough { " (with D)" } else { "" },
+                    tied.join(", "),
+                    picked.order,
                     choice.holdout
                 );
-                order = Some(pick.order);
+                order = Some(picked.order);
             }
             if feed.is_none() {
-                let other = choice
-                    .candidates
-                    .iter()
-                    .filter(|c| c.order == pick.order && c.feedthrough != pick.feedthrough)
-                    .filter_map(|c| c.score())
-                    .next();
-                let with = if pick.feedthrough { pick.score() } else { other };
-                let without = if pick.feedthrough { other } else { pick.score() };
-                choice.feedthrough = match (with, without) {
-                (Some(w), Some(wo)) => format!(
-                    "D {}: held-out error {:.4e} with D, {:.4e} without (D is kept when it lowers the error by more than {:.1} %)",
-                    if pick.feedthrough { "estimated" } else { "= 0" },
-                    w,
-                    wo,
-                    100.0 * slack
-                ),
-                _ => format!("D {}: the other choice gave no stable model", if pick.feedthrough { "estimated" } else { "= 0" }),
-            };
-                feed = Some(pick.feedthrough);
+                // The other feedthrough choice at the picked order, compared pairwise.
+                let other = (0..choice.candidates.len()).find(|&i| {
+                    let c = &choice.candidates[i];
+                    c.order == picked.order && c.feedthrough != picked.feedthrough && c.score().is_some()
+                });
+                let (with_d, without_d) = if picked.feedthrough { (Some(pick), other) } else { (other, Some(pick)) };
+                let verdict = match (with_d, without_d) {
+                    (Some(w), Some(wo)) => judge.compare(models[w].pair(), models[wo].pair(), choice.score_focus)?,
+                    _ => None,
+                };
+                choice.feedthrough = match verdict {
+                    Some(p) => format!(
+                        "D {}: on the held-out data, D changes the mean squared error by {:.2e} ± {:.2e} at order {} (D is estimated only when the model without it is more than two standard errors worse than the best)",
+                        if picked.feedthrough { "estimated" } else { "= 0" },
+                        p.mean,
+                        p.std_error,
+                        picked.order
+                    ),
+                    None => format!(
+                        "D {}: the other choice gave no model stable on the held-out data",
+                        if picked.feedthrough { "estimated" } else { "= 0" }
+                    ),
+                };
+                feed = Some(picked.feedthrough);
             }
         } else {
             // Nothing to rank: keep the given or SVC order and D = 0, and say so.
@@ -244,9 +384,17 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
     let final_opts = Options {
         order,
         feedthrough,
+        past,
         ..opts.subspace.clone()
     };
     let (mut sub, full_cov) = subspace::identify_record_with_factor(data, dt, &final_opts)?;
+    if auto_past && !choice.past.is_empty() {
+        sub.past_choice.given = false;
+        sub.past_choice.explanation = format!(
+            "{}; on the whole record, with past {}: rho^p = {:.2e}",
+            choice.past, sub.past, sub.past_choice.rho_p
+        );
+    }
     if auto_order {
         sub.order_choice.given = false;
         sub.order_choice.explanation = format!(
@@ -258,7 +406,7 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
     let refined = if opts.refine {
         let ro = RefineOptions {
             feedthrough,
-            ..RefineOptions::new(opts.focus)
+            ..RefineOptions::new(focus)
         };
         let cov = full_cov.with_past(sub.past)?;
         Some(refine_from_starts(&cov, dt, &final_opts, &sub, data, &ro)?)
@@ -266,6 +414,7 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
         None
     };
     Ok(Estimate {
+        focus,
         subspace: sub,
         refined,
         choice,
@@ -273,23 +422,31 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
     })
 }
 
+/// Levenberg–Marquardt iterations of a candidate's refinement: enough to rank the candidates
+/// (on the measured records of `examples/measured/`, 60 iterations took 2–5× the time and
+/// changed one choice, between orders whose validation fits differed by 0.4 points); the
+/// chosen model is refined to convergence, from several starts.
+const CANDIDATE_ITERATIONS: usize = 20;
+
 /// The candidates of one feedthrough choice: every order (or the given one) identified from
 /// the factor of the estimation part `head` and scored on the held-out part by `judge`; with
-/// refinement, the three best (stable ones first) refined on `head` and scored again.
+/// refinement, each refined on `head` (from the subspace model alone) and scored again.
 fn score_orders(
     head: &dyn Record,
     judge: &Evaluator,
     dt: f64,
     sub: &Options,
     opts: &EstimateOptions,
-) -> Result<Vec<Candidate>> {
-    let (head_id, cov) = subspace::identify_record_with_factor(head, dt, sub)?;
-    let cov = cov.with_past(head_id.past)?;
+    head_cov: &crate::cov::StackFactor,
+    (refine_focus, focus): (Focus, Focus),
+) -> Result<Vec<(Candidate, Scored)>> {
+    let cov = head_cov.with_past(sub.past.unwrap_or(head_cov.past))?;
+    let head_id = subspace::identify_cov(&cov, dt, &Options { order: None, ..sub.clone() })?;
     let orders: Vec<usize> = match opts.subspace.order {
         Some(n) => vec![n],
         None => (1..head_id.order_choice.criterion.len()).collect(),
     };
-    let mut cands: Vec<(Candidate, Identified)> = Vec::new();
+    let mut cands: Vec<(Candidate, Identified, Scored)> = Vec::new();
     for n in orders {
         let fixed = Options {
             order: Some(n),
@@ -301,11 +458,16 @@ fn score_orders(
         let candidate = Candidate {
             order: n,
             feedthrough: sub.feedthrough,
-            subspace: judge.evaluate(&id.model, Some(&id.k), opts.focus)?,
+            subspace: judge.evaluate(&id.model, Some(&id.k), focus)?,
             refined: None,
             svc: head_id.order_choice.criterion.get(n).copied(),
+            versus_best: None,
         };
-        cands.push((candidate, id));
+        let scored = Scored {
+            model: id.model.clone(),
+            k: id.k.clone(),
+        };
+        cands.push((candidate, id, scored));
     }
     if opts.refine {
         // Stable subspace models by held-out cost, then the unstable ones (they can still be
@@ -318,25 +480,33 @@ fn score_orders(
         let ro = RefineOptions {
             feedthrough: sub.feedthrough,
             lags: 0,
-            ..RefineOptions::new(opts.focus)
+            max_iterations: CANDIDATE_ITERATIONS,
+            ..RefineOptions::new(refine_focus)
         };
-        for &i in ranked.iter().take(3) {
-            match refine_from_starts(&cov, dt, sub, &cands[i].1, head, &ro) {
+        for &i in &ranked {
+            let start = &cands[i].1;
+            match pem::refine(&start.model, Some(&start.k), head, Some(&start.means), &ro) {
                 Ok(rf) if !matches!(rf.status, Status::Kept(_)) => {
-                    cands[i].0.refined = judge.evaluate(&rf.model, Some(&rf.k), opts.focus)?;
+                    cands[i].0.refined = judge.evaluate(&rf.model, Some(&rf.k), focus)?;
+                    if cands[i].0.refined.is_some() {
+                        cands[i].2 = Scored { model: rf.model, k: rf.k };
+                    }
                 }
                 _ => {}
             }
         }
     }
-    Ok(cands.into_iter().map(|c| c.0).collect())
+    Ok(cands.into_iter().map(|c| (c.0, c.2)).collect())
 }
 
 /// The refinement of the best of several starting models of the same order on `data`: in
-/// the simulation focus the output-error cost has local minima, so the SSARX model, the CVA
-/// model and the SSARX model of half the past (all from the same factor) are refined and the
-/// lowest cost on `data` wins; in the prediction focus the SSARX model alone. The result
-/// reports the fit before refinement of `primary` (the model the user's options give); it is
+/// the simulation focus the output-error cost has local minima, so several starts are refined
+/// and the lowest cost on `data` wins: the SSARX model, the CVA model, the SSARX model of half
+/// the past (all from the same factor), and the balanced truncation ([`washout_core::reduce`])
+/// of the SSARX model of twice the order (the dominant Hankel directions of a richer model:
+/// on the robot arm record at orders 4 and 5 it finds the two resonances that the
+/// same-order starts miss). In the prediction focus the SSARX model alone. The result reports
+/// the fit before refinement of `primary` (the model the user's options give); it is
 /// `primary`'s own refinement ([`Status::Kept`] included) when no other start does better.
 /// An error is `primary`'s; the other starts are skipped when they fail.
 fn refine_from_starts(
@@ -347,28 +517,50 @@ fn refine_from_starts(
     data: &dyn Record,
     ro: &RefineOptions,
 ) -> Result<Refined> {
-    let refine = |id: &Identified| pem::refine(&id.model, Some(&id.k), data, Some(&id.means), ro);
-    let first = refine(primary)?;
-    let mut others = Vec::new();
+    let means = Some(primary.means.as_slice());
+    let first = pem::refine(&primary.model, Some(&primary.k), data, means, ro)?;
+    let mut others: Vec<(StateSpace, DMatrix<f64>)> = Vec::new();
     if ro.focus == Focus::Simulation {
+        let n = primary.order;
         let fixed = Options {
-            order: Some(primary.order),
+            order: Some(n),
             ..sub.clone()
         };
         let cva = Options {
             method: subspace::Method::Cva,
             ..fixed.clone()
         };
-        others.extend(subspace::identify_cov(cov, dt, &cva));
+        let mut push = |r: Result<Identified>| {
+            if let Ok(id) = r {
+                others.push((id.model, id.k));
+            }
+        };
+        push(subspace::identify_cov(cov, dt, &cva));
         let half = (cov.past / 2).max(cov.future.saturating_sub(1)).max(1);
         if half < cov.past {
-            others.extend(cov.with_past(half).and_then(|c| subspace::identify_cov(&c, dt, &fixed)));
+            push(cov.with_past(half).and_then(|c| subspace::identify_cov(&c, dt, &fixed)));
+        }
+        let most = (cov.future * cov.m).min(cov.past * cov.d());
+        let richer = (2 * n).min(most);
+        if richer > n {
+            let big = subspace::identify_cov(
+                cov,
+                dt,
+                &Options {
+                    order: Some(richer),
+                    ..sub.clone()
+                },
+            );
+            if let Ok(t) = big.map_err(|_| ()).and_then(|id| washout_core::reduce::balanced_truncation(&id.model, n).map_err(|_| ())) {
+                let k = DMatrix::zeros(n, t.model.noutputs());
+                others.push((t.model, k));
+            }
         }
     }
     let improved = |r: &Refined| !matches!(r.status, Status::Kept(_));
     let best = others
         .iter()
-        .filter_map(|id| refine(id).ok())
+        .filter_map(|(m, k)| pem::refine(m, Some(k), data, means, ro).ok())
         .filter(improved)
         .min_by(|a, b| a.cost_after.total_cmp(&b.cost_after));
     Ok(match best {
@@ -379,6 +571,104 @@ fn refine_from_starts(
         }
         _ => first,
     })
+}
+
+/// The factor of the estimation part `head` and the past horizon: the given one, or (without
+/// `--past`) the one whose best subspace model over orders and feedthrough choices has the
+/// smallest held-out score. The pasts tried are max(f − 1, 1), 1.5 f, 2 f, 3 f, 4 f and the
+/// ρ(A − KC)^p rule's past of [`subspace::identify_auto_past`], within what the data allow;
+/// they all come from one factor ([`crate::cov::StackFactor::with_past`]).
+fn head_factor(
+    head: &dyn Record,
+    dt: f64,
+    opts: &EstimateOptions,
+    feeds: &[bool],
+    judge: &Evaluator,
+    choice: &mut Choice,
+) -> Result<(crate::cov::StackFactor, usize)> {
+    let sub = Options {
+        feedthrough: feeds[0],
+        ..opts.subspace.clone()
+    };
+    let (rule, cov) = subspace::identify_record_with_factor(head, dt, &sub)?;
+    if let Some(p) = opts.subspace.past {
+        return Ok((cov, p));
+    }
+    let (m, r) = head.channels();
+    let samples: usize = head.lengths()?.iter().sum();
+    let f = cov.future;
+    let low = f.saturating_sub(1).max(1).max(opts.subspace.order.map_or(1, |n| n.div_ceil(m + r)));
+    let limit = subspace::past_limit(samples, m, r, f).max(low);
+    let mut pasts: Vec<usize> = [low, (3 * f).div_ceil(2), 2 * f, 3 * f, 4 * f, rule.past]
+        .iter()
+        .map(|&p| p.clamp(low, limit))
+        .collect();
+    pasts.sort_unstable();
+    pasts.dedup();
+    let build = *pasts.last().unwrap_or(&rule.past);
+    let cov = if build > cov.past {
+        crate::cov::accumulate_record(head, build, f)?
+    } else {
+        cov
+    };
+    let orders: Vec<usize> = match opts.subspace.order {
+        Some(n) => vec![n],
+        None => (1..=opts.subspace.max_order).collect(),
+    };
+    let mut best: Option<(f64, usize)> = None;
+    for &p in &pasts {
+        let Ok(cp) = cov.with_past(p) else { continue };
+        let mut score: Option<f64> = None;
+        for &fd in feeds {
+            for &n in &orders {
+                let o = Options {
+                    order: Some(n),
+                    feedthrough: fd,
+                    past: Some(p),
+                    ..opts.subspace.clone()
+                };
+                let Ok(id) = subspace::identify_cov(&cp, dt, &o) else { continue };
+                if let Some(e) = judge.evaluate(&id.model, Some(&id.k), choice.score_focus)? {
+                    score = Some(score.map_or(e.cost, |s: f64| s.min(e.cost)));
+                }
+            }
+        }
+        choice.pasts.push((p, score));
+        if let Some(sc) = score {
+            if best.is_none_or(|(b, _)| sc < b) {
+                best = Some((sc, p));
+            }
+        }
+    }
+    let chosen = best.map_or(rule.past, |(_, p)| p);
+    let listed = choice
+        .pasts
+        .iter()
+        .map(|(p, s)| format!("{p}: {}", s.map_or("unstable".into(), |s| format!("{s:.4e}"))))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let rule_text = format!(
+        "the rho(A - KC)^p < {} rule gives past {} (rho = {:.4}, rho^p = {:.2e})",
+        subspace::PAST_TARGET,
+        rule.past,
+        rule.past_choice.rho,
+        rule.past_choice.rho_p
+    );
+    choice.past = match best {
+        Some(_) => format!(
+            "past {chosen}: the smallest held-out {} error of the best subspace model (pasts tried, best error: {listed}); {rule_text}",
+            focus_word(choice.score_focus),
+        ),
+        None => format!("past {chosen}: no past gave a subspace model stable on the held-out data ({listed}); {rule_text}"),
+    };
+    Ok((cov, chosen))
+}
+
+fn focus_name(f: Focus) -> &'static str {
+    match f {
+        Focus::Prediction => "prediction focus",
+        Focus::Simulation => "simulation focus",
+    }
 }
 
 fn focus_word(f: Focus) -> &'static str {
@@ -421,17 +711,14 @@ fn split(lens: &[usize], total: usize, frac: f64) -> ((usize, usize), (usize, us
 }
 
 /// Closed-loop data whose input responds within the sample: the direct term is ambiguous.
-/// Feedback: the input u(k) correlated with past residuals e(k − τ), τ ≥ 1, of the model
-/// with D free; the within-sample response: u(k) correlated with e(k) of the D = 0 model.
-fn ambiguous_direct_term(data: &dyn Record, free: &Identified, zero: &Identified) -> Result<Option<String>> {
-    if free.model.ninputs() == 0 {
+/// `feedback`: the input u(k) against past residuals e(k − τ), τ ≥ 1, of the model with D
+/// free; the within-sample response: u(k) correlated with e(k) of the D = 0 model `zero`.
+fn ambiguous_direct_term(data: &dyn Record, feedback: &Feedback, zero: &Identified) -> Result<Option<String>> {
+    if zero.model.ninputs() == 0 {
         return Ok(None);
     }
-    let lags = 25;
-    let (rf, band) = cross_correlations(data, free, lags)?;
-    let (r0, _) = cross_correlations(data, zero, lags)?;
-    let feedback = Feedback::from_cross(&rf, band);
-    let lag0 = r0.iter().flatten().map(|r| r[lags].abs()).fold(0.0f64, f64::max);
+    let (r0, band) = cross_correlations(data, zero, FEEDBACK_LAGS)?;
+    let lag0 = r0.iter().flatten().map(|r| r[FEEDBACK_LAGS].abs()).fold(0.0f64, f64::max);
     if feedback.seen() && lag0 > band {
         Ok(Some(format!(
             "D = 0 kept: the data look closed-loop (the input is correlated with past residuals at {} of {} lags) and the input responds within the sample (|r(u, e)| = {lag0:.3} > {band:.4} at lag 0): a direct term of the plant cannot be told from one of the controller (--feedthrough forces it)",
@@ -441,6 +728,9 @@ fn ambiguous_direct_term(data: &dyn Record, free: &Identified, zero: &Identified
         Ok(None)
     }
 }
+
+/// Lags of the feedback check.
+const FEEDBACK_LAGS: usize = 25;
 
 /// The input–residual cross-correlations of a model's one-step residuals (the layout of
 /// [`crate::validate::ResidualTests::cross_corr`]) and their 99 % band.

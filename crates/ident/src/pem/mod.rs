@@ -40,6 +40,7 @@ use crate::record::Record;
 use crate::validate::Feedback;
 use nalgebra::{DMatrix, DVector};
 use param::{Free, Inner};
+pub use pass::Paired;
 use pass::{Cost, Units};
 use washout_core::StateSpace;
 
@@ -397,6 +398,43 @@ impl<'a> Evaluator<'a> {
             cost: c.total,
             samples: c.samples,
         }))
+    }
+}
+
+impl Evaluator<'_> {
+    /// The paired comparison of model `a` against model `b` on the record (each with its
+    /// own least-squares initial states): the mean difference of their squared errors per
+    /// sample and its standard error, which, unlike the two costs' own spreads, cancels the
+    /// error both models share. None when either is unstable in the focus' sense.
+    pub fn compare(
+        &self,
+        a: (&StateSpace, Option<&DMatrix<f64>>),
+        b: (&StateSpace, Option<&DMatrix<f64>>),
+        focus: Focus,
+    ) -> Result<Option<Paired>> {
+        let mut prepared = Vec::new();
+        for (model, k) in [a, b] {
+            check_channels(model, self.data)?;
+            let kk = match (focus, k) {
+                (Focus::Prediction, Some(k)) => k.clone(),
+                _ => DMatrix::zeros(model.nstates(), model.noutputs()),
+            };
+            let inner = self.units.to_inner(model, &kk);
+            if !stable(&inner, focus) {
+                return Ok(None);
+            }
+            let mut passes = 0;
+            let mut run = Run {
+                data: self.data,
+                units: &self.units,
+                passes: &mut passes,
+            };
+            let (x0, _) = run.with_x0(&inner, self.ex)?;
+            prepared.push((inner, x0));
+        }
+        let (ia, xa) = &prepared[0];
+        let (ib, xb) = &prepared[1];
+        pass::paired(self.data, &self.units, (ia, xa), (ib, xb)).map(Some)
     }
 }
 

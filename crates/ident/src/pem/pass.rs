@@ -349,6 +349,152 @@ pub(crate) fn cost(data: &dyn Record, units: &Units, model: &Inner, x0: &[Vec<f6
     Ok(out)
 }
 
+/// The paired comparison of two models' errors on the same samples: the mean of
+/// d(k) = ‖e_a(k)‖² − ‖e_b(k)‖² and its standard error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Paired {
+    /// Mean of d(k) (scaled units, per sample): negative when `a` has the smaller errors.
+    pub mean: f64,
+    /// Standard error of `mean`: √(Ω / N) with Ω the long-run variance of d (Bartlett
+    /// kernel of bandwidth ⌈√N_e⌉ per experiment, Newey & West 1987): the errors of a
+    /// simulation are strongly autocorrelated, and the plain sample variance would
+    /// understate the uncertainty.
+    pub std_error: f64,
+    pub samples: usize,
+}
+
+/// Per-experiment sums of the paired differences for the long-run variance.
+struct LagSums {
+    lags: usize,
+    /// The last `lags` differences, newest first.
+    recent: std::collections::VecDeque<f64>,
+    /// The first `lags` differences of the experiment.
+    first: Vec<f64>,
+    /// Σ d(k) d(k − j), j = 0..=lags.
+    prod: Vec<f64>,
+    sum: f64,
+    n: usize,
+}
+
+impl LagSums {
+    fn new(lags: usize) -> Self {
+        LagSums {
+            lags,
+            recent: std::collections::VecDeque::with_capacity(lags + 1),
+            first: Vec::with_capacity(lags),
+            prod: vec![0.0; lags + 1],
+            sum: 0.0,
+            n: 0,
+        }
+    }
+
+    fn push(&mut self, d: f64) {
+        self.prod[0] += d * d;
+        for (j, &old) in self.recent.iter().enumerate() {
+            self.prod[j + 1] += d * old;
+        }
+        self.recent.push_front(d);
+        self.recent.truncate(self.lags);
+        if self.first.len() < self.lags {
+            self.first.push(d);
+        }
+        self.sum += d;
+        self.n += 1;
+    }
+
+    /// Σ_j w_j Σ_k (d(k) − μ)(d(k − j) − μ) over the experiment's samples (w_0 = 1, the
+    /// Bartlett weights 2 (1 − j/(L+1)) for j ≥ 1) with μ the pooled mean.
+    fn long_run(&self, mu: f64) -> f64 {
+        let lags = self.lags.min(self.n.saturating_sub(1));
+        let mut total = 0.0;
+        // Σ_{k≥j} d(k) = sum − (first j); Σ_{k≤N−1−j} d(k) = sum − (last j).
+        let (mut head, mut tail) = (0.0, 0.0);
+        for j in 0..=lags {
+            if j > 0 {
+                head += self.first.get(j - 1).copied().unwrap_or(0.0);
+                tail += self.recent.get(j - 1).copied().unwrap_or(0.0);
+            }
+            let pairs = (self.n - j) as f64;
+            let centred = self.prod[j] - mu * ((self.sum - head) + (self.sum - tail)) + pairs * mu * mu;
+            let w = if j == 0 { 1.0 } else { 2.0 * (1.0 - j as f64 / (lags as f64 + 1.0)) };
+            total += w * centred;
+        }
+        total
+    }
+}
+
+/// The paired comparison of models `a` and `b` (initial states `xa`, `xb`) on `data`.
+pub(crate) fn paired(
+    data: &dyn Record,
+    units: &Units,
+    (a, xa): (&Inner, &[Vec<f64>]),
+    (b, xb): (&Inner, &[Vec<f64>]),
+) -> Result<Paired> {
+    let (m, r) = (units.m, units.r);
+    let lens = data.lengths()?;
+    let recs = [Recursion::new(a), Recursion::new(b)];
+    let x0s = [xa, xb];
+    let (mut ys, mut us) = (vec![0.0; m], vec![0.0; r]);
+    let mut x = [vec![0.0; a.n()], vec![0.0; b.n()]];
+    let mut xn = x.clone();
+    let mut e = vec![0.0; m];
+    let mut done: Vec<LagSums> = Vec::new();
+    let mut cur: Option<LagSums> = None;
+    let mut exp = 0usize;
+    data.pass(&mut |ev| {
+        match ev {
+            Event::Samples { y, u } => {
+                if cur.is_none() {
+                    for i in 0..2 {
+                        x[i].copy_from_slice(&x0s[i][exp.min(x0s[i].len() - 1)]);
+                    }
+                    let len = lens.get(exp).copied().unwrap_or(0);
+                    cur = Some(LagSums::new(((len as f64).sqrt().ceil() as usize).min(len / 4).max(1)));
+                }
+                let sums = cur.as_mut().expect("set above");
+                for t in 0..y.len() / m {
+                    units.apply(exp, &y[t * m..(t + 1) * m], &u[t * r..(t + 1) * r], &mut ys, &mut us);
+                    let mut d = 0.0;
+                    for i in 0..2 {
+                        recs[i].error(&x[i], &us, &ys, &mut e);
+                        let sq: f64 = e.iter().map(|v| v * v).sum();
+                        d += if i == 0 { sq } else { -sq };
+                        recs[i].advance(&x[i], &us, &ys, &mut xn[i]);
+                        std::mem::swap(&mut x[i], &mut xn[i]);
+                    }
+                    sums.push(d);
+                }
+                if !x.iter().flatten().all(|v| v.is_finite()) {
+                    return Err(IdentError::Internal("a model's state diverged".into()));
+                }
+            }
+            Event::End => {
+                if let Some(s) = cur.take() {
+                    done.push(s);
+                    exp += 1;
+                }
+            }
+        }
+        Ok(())
+    })?;
+    done.extend(cur.take());
+    let n: usize = done.iter().map(|s| s.n).sum();
+    if n < 2 {
+        return Err(IdentError::TooShort {
+            have: n,
+            need: 2,
+            why: "a paired comparison of two models".into(),
+        });
+    }
+    let mu = done.iter().map(|s| s.sum).sum::<f64>() / n as f64;
+    let omega = (done.iter().map(|s| s.long_run(mu)).sum::<f64>() / n as f64).max(0.0);
+    Ok(Paired {
+        mean: mu,
+        std_error: (omega / n as f64).sqrt(),
+        samples: n,
+    })
+}
+
 /// Rows per block of the Jacobian factor update.
 const BLOCK: usize = 256;
 

@@ -44,7 +44,7 @@ fn refinement_never_worsens_the_heldout_fit_on_measured_records() {
                         ..Default::default()
                     },
                     feedthrough: feed,
-                    focus,
+                    focus: Some(focus),
                     refine,
                     ..Default::default()
                 };
