@@ -7,7 +7,8 @@
 //! Loᵀ Lc = U Σ Vᵀ, the Hankel singular values are the diagonal of Σ, and the order-n model is
 //! (Tᵢ A T, Tᵢ B, C T, D) with T = Lc V_n Σ_n^{−1/2}, Tᵢ = Σ_n^{−1/2} U_nᵀ Loᵀ (Tᵢ T = I). The
 //! Gramians themselves are never inverted, so a nearly uncontrollable or unobservable mode does
-//! not spoil the others. The reduced model is stable and balanced, and
+//! not spoil the others. The reduced model is stable (balanced in continuous time; a discrete
+//! truncation of a balanced realization is stable but not balanced itself), and
 //! ‖G − G_n‖_∞ ≤ 2 Σ_{i>n} σᵢ (Enns 1984; Al-Saggaf & Franklin 1987 in discrete time).
 //!
 //! The square roots are taken from symmetric eigendecompositions (a Gramian is positive
@@ -53,7 +54,7 @@ pub fn balanced_truncation(sys: &StateSpace, order: usize) -> Result<Truncation>
             mateqn::lyap(&a.transpose(), &(c.transpose() * c))?,
         ),
     };
-    let radius = sys.poles()?.iter().fold(0.0f64, |r, p| match sys.domain() {
+    let radius = sys.poles()?.iter().fold(f64::NEG_INFINITY, |r, p| match sys.domain() {
         Domain::Discrete(_) => r.max(p.norm() - 1.0),
         Domain::Continuous => r.max(p.re),
     });

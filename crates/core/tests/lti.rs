@@ -704,8 +704,18 @@ fn balanced_truncation_meets_its_error_bounds() {
     for (h, w) in full.hankel.iter().zip(&want) {
         assert!((h - w).abs() < 1e-9 * want[0], "Hankel singular values {:?} vs {want:?}", full.hankel);
     }
-    // Full order: the same transfer function.
+    // Full order: the same transfer function, in balanced coordinates (both Gramians equal
+    // diag(σ); a discrete truncation is stable but, unlike a continuous one, not balanced).
     assert!(gain_err(&full.model) < 1e-9, "full-order truncation changes G by {}", gain_err(&full.model));
+    let (a, b, c) = (full.model.a(), full.model.b(), full.model.c());
+    let wcb = washout_core::mateqn::dlyap(a, &(b * b.transpose())).unwrap();
+    let wob = washout_core::mateqn::dlyap(&a.transpose(), &(c.transpose() * c)).unwrap();
+    for i in 0..6 {
+        for j in 0..6 {
+            let d = if i == j { want[i] } else { 0.0 };
+            assert!((wcb[(i, j)] - d).abs() < 1e-8 * want[0] && (wob[(i, j)] - d).abs() < 1e-8 * want[0], "not balanced: {wcb} {wob}");
+        }
+    }
     for n in 1..6 {
         let r = balanced_truncation(&sys, n).unwrap();
         assert_eq!(r.model.nstates(), n);
@@ -715,16 +725,6 @@ fn balanced_truncation_meets_its_error_bounds() {
         let e = gain_err(&r.model);
         assert!(e <= r.error_bound * (1.0 + 1e-9), "order {n}: error {e} above the bound {}", r.error_bound);
         assert!(e >= 0.9 * want[n], "order {n}: error {e} below sigma_(n+1) = {}", want[n]);
-        // Balanced: both Gramians of the reduced model are diag(σ_1..σ_n).
-        let (a, b, c) = (r.model.a(), r.model.b(), r.model.c());
-        let wcr = washout_core::mateqn::dlyap(a, &(b * b.transpose())).unwrap();
-        let wor = washout_core::mateqn::dlyap(&a.transpose(), &(c.transpose() * c)).unwrap();
-        for i in 0..n {
-            for j in 0..n {
-                let d = if i == j { want[i] } else { 0.0 };
-                assert!((wcr[(i, j)] - d).abs() < 1e-8 && (wor[(i, j)] - d).abs() < 1e-8, "order {n}: not balanced");
-            }
-        }
     }
     // Refusals: an unstable system, order 0 or above the state count.
     let unstable = StateSpace::discrete(

@@ -504,8 +504,8 @@ fn score_orders(
 /// and the lowest cost on `data` wins: the SSARX model, the CVA model, the SSARX model of half
 /// the past (all from the same factor), and the balanced truncation ([`washout_core::reduce`])
 /// of the SSARX model of twice the order (the dominant Hankel directions of a richer model:
-/// on the robot arm record at orders 4 and 5 it finds the two resonances that the
-/// same-order starts miss). In the prediction focus the SSARX model alone. The result reports
+/// on the robot arm record at order 4 it finds the two resonances that the same-order starts
+/// miss). In the prediction focus the SSARX model alone. The result reports
 /// the fit before refinement of `primary` (the model the user's options give); it is
 /// `primary`'s own refinement ([`Status::Kept`] included) when no other start does better.
 /// An error is `primary`'s; the other starts are skipped when they fail.
@@ -551,7 +551,8 @@ fn refine_from_starts(
                     ..sub.clone()
                 },
             );
-            if let Ok(t) = big.map_err(|_| ()).and_then(|id| washout_core::reduce::balanced_truncation(&id.model, n).map_err(|_| ())) {
+            let truncated = big.ok().and_then(|id| washout_core::reduce::balanced_truncation(&id.model, n).ok());
+            if let Some(t) = truncated {
                 let k = DMatrix::zeros(n, t.model.noutputs());
                 others.push((t.model, k));
             }

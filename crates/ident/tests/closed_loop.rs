@@ -180,3 +180,31 @@ fn pole_matching_and_statistics() {
     assert!((s[0].bias_over_se - 0.01 / (std / 2f64.sqrt())).abs() < 1e-9);
     assert!(s[1].bias_over_se.is_infinite(), "zero spread and nonzero bias");
 }
+
+#[test]
+fn automatic_focus_is_prediction_under_feedback_and_simulation_without() {
+    use washout_ident::estimate::{estimate, EstimateOptions};
+    use washout_ident::pem::Focus;
+    // The same lightly damped MIMO plant with its output feedback (closed loop) and without
+    // it (the feedback sign 0: u is the white excitation alone, open loop).
+    let closed = benchmarks::mimo(20, 10).unwrap();
+    let mut open = closed.clone();
+    open.feedback_sign = 0.0;
+    for (case, want) in [(&closed, Focus::Prediction), (&open, Focus::Simulation)] {
+        let (u, y) = case.simulate(&mut normal_stream(41_000)).unwrap();
+        let data = washout_ident::IoData::new(u, y, case.dt).unwrap();
+        let opts = EstimateOptions {
+            subspace: washout_ident::subspace::Options {
+                order: Some(case.order),
+                past: Some(case.past),
+                future: Some(case.future),
+                ..Default::default()
+            },
+            feedthrough: washout_ident::estimate::Feedthrough::Zero,
+            refine: false,
+            ..Default::default()
+        };
+        let est = estimate(&vec![data], case.dt, &opts).unwrap();
+        assert_eq!(est.focus, want, "feedback sign {}: {}", case.feedback_sign, est.choice.focus);
+    }
+}

@@ -63,3 +63,61 @@ fn refinement_never_worsens_the_heldout_fit_on_measured_records() {
         }
     }
 }
+
+/// The split of `bench/ident_vs_peers.py`: the first ⌊2N/3⌋ samples estimate, the rest validate.
+fn split_as_bench(name: &str) -> (Vec<washout_ident::IoData>, Vec<washout_ident::IoData>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples/measured")
+        .join(name);
+    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+    let d = read_csv(&path, &s(&["u"]), &s(&["y"]), None).unwrap();
+    let cut = 2 * d.len() / 3;
+    (vec![d.slice(0, cut).unwrap()], vec![d.slice(cut, d.len()).unwrap()])
+}
+
+/// The peers' held-out simulation fits, from `tests/fixtures/peers.json`, written by
+/// `python3 bench/ident_vs_peers.py --no-washout --json crates/ident/tests/fixtures/peers.json`
+/// (nfoursid and SIPPY's N4SID, MOESP, CVA, PARSIM-K with and without D, scored by the
+/// script's own numpy simulation with x0 by least squares): (best at `order`, best at any order).
+fn best_peers(record: &str, order: usize) -> (f64, f64) {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/peers.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let rec = &v["records"][record];
+    let at = rec["best_peer"][order.to_string()]["fit"].as_f64().unwrap();
+    let any = rec["best_peer_any"]["fit"].as_f64().unwrap();
+    (at, any)
+}
+
+#[test]
+fn defaults_within_five_points_of_the_best_peer_on_measured_records() {
+    // The targets on the three records: with every choice automatic (focus, past,
+    // order, feedthrough) the held-out simulation fit is within 5 points of the best peer at
+    // any order; the simulation focus at each record's reference order is within a point of
+    // the best peer at that order (the bench prints the comparison at every order).
+    for (record, file, reference) in [
+        ("exchanger", "exchanger.csv", 3),
+        ("robot_arm", "robot_arm.csv", 6),
+        ("heating_system", "heating_system.csv", 2),
+    ] {
+        let (est_data, val) = split_as_bench(file);
+        let dt = est_data[0].dt;
+        let (at_ref, any) = best_peers(record, reference);
+        let auto = estimate(&est_data, dt, &EstimateOptions::default()).unwrap();
+        assert_eq!(auto.focus, Focus::Simulation, "{record}: open-loop data, yet {}", auto.choice.focus);
+        let fit = heldout(&auto, &val, Focus::Simulation).unwrap_or(f64::NEG_INFINITY);
+        eprintln!("{record}: defaults {fit:.2} % at order {} (best peer {any:.2} %)", auto.subspace.order);
+        assert!(fit >= any - 5.0, "{record}: defaults give {fit:.2} %, the best peer {any:.2} %");
+        let fixed = EstimateOptions {
+            subspace: Options {
+                order: Some(reference),
+                ..Default::default()
+            },
+            focus: Some(Focus::Simulation),
+            ..Default::default()
+        };
+        let sim = estimate(&est_data, dt, &fixed).unwrap();
+        let fit = heldout(&sim, &val, Focus::Simulation).unwrap_or(f64::NEG_INFINITY);
+        eprintln!("{record}: simulation focus, order {reference}: {fit:.2} % (best peer {at_ref:.2} %)");
+        assert!(fit >= at_ref - 1.0, "{record} order {reference}: {fit:.2} % against the best peer's {at_ref:.2} %");
+    }
+}
