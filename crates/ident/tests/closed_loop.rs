@@ -1,7 +1,8 @@
 //! Closed-loop identification accuracy, small version of `examples/montecarlo.rs`: 10 fixed-seed
 //! runs of case 1 (Verhaegen's closed-loop example, N = 1200) and case 3 (washout controller,
 //! N = 3000); SSARX must show no bias beyond a loose multiple of its Monte Carlo standard error
-//! and a clearly smaller pole error than the open-loop CVA on the same data.
+//! and a clearly smaller pole error than the open-loop CVA on the same data, and its
+//! prediction-error refinement neither bias nor a larger pole error.
 //!
 //! Where the bounds come from (full Monte Carlo and 40 independent 10-run seed sets, see the
 //! example): CVA's pole bias on these loops is an asymptotic feedback effect, 20–30 standard
@@ -39,14 +40,16 @@ fn normal_stream(seed: u64) -> impl FnMut() -> f64 {
     }
 }
 
-fn run(case: &Case, seed: u64) -> (MethodResult, MethodResult) {
+fn run(case: &Case, seed: u64) -> (MethodResult, MethodResult, MethodResult) {
     let ssarx = |c: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>| benchmarks::estimate_poles(Method::Ssarx, c, u, y);
+    let refined = |c: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>| benchmarks::estimate_refined_poles(c, u, y);
     let cva = |c: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>| benchmarks::estimate_poles(Method::Cva, c, u, y);
-    let estimators: [Estimator<'_>; 2] = [("SSARX", &ssarx), ("CVA", &cva)];
+    let estimators: [Estimator<'_>; 3] = [("SSARX", &ssarx), ("SSARX+PEM", &refined), ("CVA", &cva)];
     let mut res = benchmarks::monte_carlo(case, RUNS, |k| normal_stream(seed + k as u64), &estimators).unwrap();
     let cva = res.pop().unwrap();
+    let refined = res.pop().unwrap();
     let ssarx = res.pop().unwrap();
-    for r in [&ssarx, &cva] {
+    for r in [&ssarx, &refined, &cva] {
         assert!(
             r.failures.is_empty(),
             "{} failed on case {}: {:?}",
@@ -69,11 +72,11 @@ fn run(case: &Case, seed: u64) -> (MethodResult, MethodResult) {
             );
         }
     }
-    (ssarx, cva)
+    (ssarx, refined, cva)
 }
 
 fn check(case: &Case, seed: u64, rms_ratio_max: f64) {
-    let (ssarx, cva) = run(case, seed);
+    let (ssarx, refined, cva) = run(case, seed);
     let (ts, tc) = (ssarx.max_bias_over_se(), cva.max_bias_over_se());
     let (rs, rc) = (ssarx.mean_rms(), cva.mean_rms());
     eprintln!(
@@ -85,6 +88,17 @@ fn check(case: &Case, seed: u64, rms_ratio_max: f64) {
     assert!(
         rs < rms_ratio_max * rc,
         "{}: SSARX RMS pole error {rs:.2e} is not clearly below CVA's {rc:.2e}",
+        case.key
+    );
+    // Prediction-error refinement of the SSARX model (K free) stays unbiased and does not
+    // add error: in the 50-run Monte Carlo of the example it lowered the mean RMS pole error
+    // in all six cases (by 0.2–10 %) and the mean |bias| in five.
+    let (tp, rp) = (refined.max_bias_over_se(), refined.mean_rms());
+    eprintln!("{}: SSARX+PEM max bias/SE {tp:.2}, mean RMS {rp:.2e}", case.key);
+    assert!(tp < 6.0, "{}: refined pole bias is {tp:.1} standard errors", case.key);
+    assert!(
+        rp <= 1.05 * rs,
+        "{}: refinement raised the RMS pole error from {rs:.2e} to {rp:.2e}",
         case.key
     );
 }
