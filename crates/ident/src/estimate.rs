@@ -428,6 +428,11 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
 /// chosen model is refined to convergence, from several starts.
 const CANDIDATE_ITERATIONS: usize = 20;
 
+/// Samples a candidate is refined on: the last ones of the estimation part, at most this many
+/// (ranking needs no more; the chosen model is refined on the whole record). On 10⁵ closed-loop
+/// samples this cut the automatic choice from 39 s to 19 s and chose the same order.
+const CANDIDATE_SAMPLES: usize = 20_000;
+
 /// The candidates of one feedthrough choice: every order (or the given one) identified from
 /// the factor of the estimation part `head` and scored on the held-out part by `judge`; with
 /// refinement, each refined on `head` (from the subspace model alone) and scored again.
@@ -483,9 +488,20 @@ fn score_orders(
             max_iterations: CANDIDATE_ITERATIONS,
             ..RefineOptions::new(refine_focus)
         };
+        // The candidates are refined on (at most) the last CANDIDATE_SAMPLES samples of the
+        // estimation part, centred on their own means.
+        let total: usize = head.lengths()?.iter().sum();
+        let tail = Segment {
+            record: head,
+            from: total.saturating_sub(CANDIDATE_SAMPLES),
+            to: total,
+        };
+        let cut = total > CANDIDATE_SAMPLES;
+        let part: &dyn Record = if cut { &tail } else { head };
         for &i in &ranked {
             let start = &cands[i].1;
-            match pem::refine(&start.model, Some(&start.k), head, Some(&start.means), &ro) {
+            let means = (!cut).then_some(start.means.as_slice());
+            match pem::refine(&start.model, Some(&start.k), part, means, &ro) {
                 Ok(rf) if !matches!(rf.status, Status::Kept(_)) => {
                     cands[i].0.refined = judge.evaluate(&rf.model, Some(&rf.k), focus)?;
                     if cands[i].0.refined.is_some() {
