@@ -76,7 +76,7 @@ pub fn balanced_truncation(sys: &StateSpace, order: usize) -> Result<Truncation>
     let hankel: Vec<f64> = idx.iter().map(|&i| svd.singular_values[i]).collect();
     let s1 = hankel.first().copied().unwrap_or(0.0);
     let sn = hankel[order - 1];
-    if !(sn > 1e-14 * s1) {
+    if sn.is_nan() || sn <= 1e-14 * s1 {
         return Err(Error::Invalid(format!(
             "Hankel singular value {order} is {sn:.3e} against {s1:.3e} for the first: the order-{order} part is not minimal"
         )));

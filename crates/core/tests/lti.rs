@@ -670,15 +670,21 @@ fn frequency_response_and_dc_gain_are_invariant_under_state_scaling() {
 /// non-orthogonal basis (so nothing is balanced to begin with).
 fn reduction_example() -> StateSpace {
     let mut a = DMatrix::zeros(6, 6);
-    for (k, &(r, th)) in [(0.95, 0.3), (0.8, 1.1), (0.5, 2.0)].iter().enumerate() {
-        let (s, c) = (th as f64).sin_cos();
+    for (k, &(r, th)) in [(0.95f64, 0.3f64), (0.8, 1.1), (0.5, 2.0)].iter().enumerate() {
+        let (s, c) = th.sin_cos();
         let i = 2 * k;
         a[(i, i)] = r * c;
         a[(i, i + 1)] = -r * s;
         a[(i + 1, i)] = r * s;
         a[(i + 1, i + 1)] = r * c;
     }
-    let t = DMatrix::from_fn(6, 6, |i, j| if i == j { 2.0 } else { 0.3 / (1.0 + i as f64 + 2.0 * j as f64) });
+    let t = DMatrix::from_fn(6, 6, |i, j| {
+        if i == j {
+            2.0
+        } else {
+            0.3 / (1.0 + i as f64 + 2.0 * j as f64)
+        }
+    });
     let ti = t.clone().try_inverse().unwrap();
     let b = DMatrix::from_column_slice(6, 1, &[1.0, 0.2, 0.5, -0.4, 0.3, 0.1]);
     let c = DMatrix::from_row_slice(1, 6, &[0.7, -0.3, 0.4, 0.6, -0.2, 0.5]);
@@ -689,7 +695,9 @@ fn reduction_example() -> StateSpace {
 fn balanced_truncation_meets_its_error_bounds() {
     use washout_core::reduce::balanced_truncation;
     let sys = reduction_example();
-    let grid: Vec<f64> = (0..400).map(|k| std::f64::consts::PI / 0.1 * k as f64 / 399.0).collect();
+    let grid: Vec<f64> = (0..400)
+        .map(|k| std::f64::consts::PI / 0.1 * k as f64 / 399.0)
+        .collect();
     let gain_err = |r: &StateSpace| -> f64 {
         grid.iter()
             .map(|&w| (sys.freqresp(w).unwrap()[(0, 0)] - r.freqresp(w).unwrap()[(0, 0)]).norm())
@@ -698,33 +706,55 @@ fn balanced_truncation_meets_its_error_bounds() {
     // The Hankel singular values are √eig(Wc Wo), whatever the basis.
     let wc = washout_core::mateqn::dlyap(sys.a(), &(sys.b() * sys.b().transpose())).unwrap();
     let wo = washout_core::mateqn::dlyap(&sys.a().transpose(), &(sys.c().transpose() * sys.c())).unwrap();
-    let mut want: Vec<f64> = washout_core::linalg::eigvals(&(&wc * &wo)).unwrap().iter().map(|z| z.re.sqrt()).collect();
+    let mut want: Vec<f64> = washout_core::linalg::eigvals(&(&wc * &wo))
+        .unwrap()
+        .iter()
+        .map(|z| z.re.sqrt())
+        .collect();
     want.sort_by(|x, y| y.total_cmp(x));
     let full = balanced_truncation(&sys, 6).unwrap();
     for (h, w) in full.hankel.iter().zip(&want) {
-        assert!((h - w).abs() < 1e-9 * want[0], "Hankel singular values {:?} vs {want:?}", full.hankel);
+        assert!(
+            (h - w).abs() < 1e-9 * want[0],
+            "Hankel singular values {:?} vs {want:?}",
+            full.hankel
+        );
     }
     // Full order: the same transfer function, in balanced coordinates (both Gramians equal
     // diag(σ); a discrete truncation is stable but, unlike a continuous one, not balanced).
-    assert!(gain_err(&full.model) < 1e-9, "full-order truncation changes G by {}", gain_err(&full.model));
+    assert!(
+        gain_err(&full.model) < 1e-9,
+        "full-order truncation changes G by {}",
+        gain_err(&full.model)
+    );
     let (a, b, c) = (full.model.a(), full.model.b(), full.model.c());
     let wcb = washout_core::mateqn::dlyap(a, &(b * b.transpose())).unwrap();
     let wob = washout_core::mateqn::dlyap(&a.transpose(), &(c.transpose() * c)).unwrap();
     for i in 0..6 {
         for j in 0..6 {
             let d = if i == j { want[i] } else { 0.0 };
-            assert!((wcb[(i, j)] - d).abs() < 1e-8 * want[0] && (wob[(i, j)] - d).abs() < 1e-8 * want[0], "not balanced: {wcb} {wob}");
+            assert!(
+                (wcb[(i, j)] - d).abs() < 1e-8 * want[0] && (wob[(i, j)] - d).abs() < 1e-8 * want[0],
+                "not balanced: {wcb} {wob}"
+            );
         }
     }
-    for n in 1..6 {
+    for (n, &next) in want.iter().enumerate().take(6).skip(1) {
         let r = balanced_truncation(&sys, n).unwrap();
         assert_eq!(r.model.nstates(), n);
-        assert!(r.model.poles().unwrap().iter().all(|p| p.norm() < 1.0), "order {n} unstable");
+        assert!(
+            r.model.poles().unwrap().iter().all(|p| p.norm() < 1.0),
+            "order {n} unstable"
+        );
         // σ_{n+1} ≤ ‖G − G_n‖_∞ ≤ 2 Σ_{i>n} σ_i (the grid max is a lower estimate of the norm,
         // so only the upper bound is exact here; the lower one holds to grid resolution).
         let e = gain_err(&r.model);
-        assert!(e <= r.error_bound * (1.0 + 1e-9), "order {n}: error {e} above the bound {}", r.error_bound);
-        assert!(e >= 0.9 * want[n], "order {n}: error {e} below sigma_(n+1) = {}", want[n]);
+        assert!(
+            e <= r.error_bound * (1.0 + 1e-9),
+            "order {n}: error {e} above the bound {}",
+            r.error_bound
+        );
+        assert!(e >= 0.9 * next, "order {n}: error {e} below sigma_(n+1) = {}", next);
     }
     // Refusals: an unstable system, order 0 or above the state count.
     let unstable = StateSpace::discrete(

@@ -693,7 +693,11 @@ pub fn estimate_poles(
 /// prediction-error minimization ([`crate::pem`], [`crate::pem::Focus::Prediction`], K free,
 /// D = 0 as the case knows) and returns the poles of the refined model (the SSARX model's when
 /// the refinement kept it).
-pub fn estimate_refined_poles(case: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>) -> std::result::Result<Vec<C64>, String> {
+pub fn estimate_refined_poles(
+    case: &Case,
+    u: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+) -> std::result::Result<Vec<C64>, String> {
     use crate::pem::{self, Focus, RefineOptions, Status};
     let data = crate::IoData::new(u.clone(), y.clone(), case.dt).map_err(|e| e.to_string())?;
     let opts = crate::subspace::Options {
@@ -709,6 +713,10 @@ pub fn estimate_refined_poles(case: &Case, u: &DMatrix<f64>, y: &DMatrix<f64>) -
     };
     let record = vec![data];
     let rf = pem::refine(&id.model, Some(&id.k), &record, Some(&id.means), &ro).map_err(|e| e.to_string())?;
-    let model = if matches!(rf.status, Status::Kept(_)) { &id.model } else { &rf.model };
+    let model = if matches!(rf.status, Status::Kept(_)) {
+        &id.model
+    } else {
+        &rf.model
+    };
     model.poles().map_err(|e| e.to_string())
 }

@@ -273,7 +273,15 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
                 past: Some(chosen_past),
                 ..opts.subspace.clone()
             };
-            for (c, m) in score_orders(&head_rec, &judge, dt, &sub, opts, &head_cov, (focus, choice.score_focus))? {
+            for (c, m) in score_orders(
+                &head_rec,
+                &judge,
+                dt,
+                &sub,
+                opts,
+                &head_cov,
+                (focus, choice.score_focus),
+            )? {
                 choice.candidates.push(c);
                 models.push(m);
             }
@@ -345,7 +353,11 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
                     let c = &choice.candidates[i];
                     c.order == picked.order && c.feedthrough != picked.feedthrough && c.score().is_some()
                 });
-                let (with_d, without_d) = if picked.feedthrough { (Some(pick), other) } else { (other, Some(pick)) };
+                let (with_d, without_d) = if picked.feedthrough {
+                    (Some(pick), other)
+                } else {
+                    (other, Some(pick))
+                };
                 let verdict = match (with_d, without_d) {
                     (Some(w), Some(wo)) => judge.compare(models[w].pair(), models[wo].pair(), choice.score_focus)?,
                     _ => None,
@@ -446,7 +458,14 @@ fn score_orders(
     (refine_focus, focus): (Focus, Focus),
 ) -> Result<Vec<(Candidate, Scored)>> {
     let cov = head_cov.with_past(sub.past.unwrap_or(head_cov.past))?;
-    let head_id = subspace::identify_cov(&cov, dt, &Options { order: None, ..sub.clone() })?;
+    let head_id = subspace::identify_cov(
+        &cov,
+        dt,
+        &Options {
+            order: None,
+            ..sub.clone()
+        },
+    )?;
     let orders: Vec<usize> = match opts.subspace.order {
         Some(n) => vec![n],
         None => (1..head_id.order_choice.criterion.len()).collect(),
@@ -505,7 +524,10 @@ fn score_orders(
                 Ok(rf) if !matches!(rf.status, Status::Kept(_)) => {
                     cands[i].0.refined = judge.evaluate(&rf.model, Some(&rf.k), focus)?;
                     if cands[i].0.refined.is_some() {
-                        cands[i].2 = Scored { model: rf.model, k: rf.k };
+                        cands[i].2 = Scored {
+                            model: rf.model,
+                            k: rf.k,
+                        };
                     }
                 }
                 _ => {}
@@ -567,7 +589,9 @@ fn refine_from_starts(
                     ..sub.clone()
                 },
             );
-            let truncated = big.ok().and_then(|id| washout_core::reduce::balanced_truncation(&id.model, n).ok());
+            let truncated = big
+                .ok()
+                .and_then(|id| washout_core::reduce::balanced_truncation(&id.model, n).ok());
             if let Some(t) = truncated {
                 let k = DMatrix::zeros(n, t.model.noutputs());
                 others.push((t.model, k));
@@ -614,7 +638,10 @@ fn head_factor(
     let (m, r) = head.channels();
     let samples: usize = head.lengths()?.iter().sum();
     let f = cov.future;
-    let low = f.saturating_sub(1).max(1).max(opts.subspace.order.map_or(1, |n| n.div_ceil(m + r)));
+    let low = f
+        .saturating_sub(1)
+        .max(1)
+        .max(opts.subspace.order.map_or(1, |n| n.div_ceil(m + r)));
     let limit = subspace::past_limit(samples, m, r, f).max(low);
     let mut pasts: Vec<usize> = [low, (3 * f).div_ceil(2), 2 * f, 3 * f, 4 * f, rule.past]
         .iter()
@@ -644,7 +671,9 @@ fn head_factor(
                     past: Some(p),
                     ..opts.subspace.clone()
                 };
-                let Ok(id) = subspace::identify_cov(&cp, dt, &o) else { continue };
+                let Ok(id) = subspace::identify_cov(&cp, dt, &o) else {
+                    continue;
+                };
                 if let Some(e) = judge.evaluate(&id.model, Some(&id.k), choice.score_focus)? {
                     score = Some(score.map_or(e.cost, |s: f64| s.min(e.cost)));
                 }
@@ -735,7 +764,11 @@ fn ambiguous_direct_term(data: &dyn Record, feedback: &Feedback, zero: &Identifi
         return Ok(None);
     }
     let (r0, band) = cross_correlations(data, zero, FEEDBACK_LAGS)?;
-    let lag0 = r0.iter().flatten().map(|r| r[FEEDBACK_LAGS].abs()).fold(0.0f64, f64::max);
+    let lag0 = r0
+        .iter()
+        .flatten()
+        .map(|r| r[FEEDBACK_LAGS].abs())
+        .fold(0.0f64, f64::max);
     if feedback.seen() && lag0 > band {
         Ok(Some(format!(
             "D = 0 kept: the data look closed-loop (the input is correlated with past residuals at {} of {} lags) and the input responds within the sample (|r(u, e)| = {lag0:.3} > {band:.4} at lag 0): a direct term of the plant cannot be told from one of the controller (--feedthrough forces it)",

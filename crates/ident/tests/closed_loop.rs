@@ -219,6 +219,10 @@ fn automatic_focus_is_prediction_under_feedback_and_simulation_without() {
             ..Default::default()
         };
         let est = estimate(&vec![data], case.dt, &opts).unwrap();
-        assert_eq!(est.focus, want, "feedback sign {}: {}", case.feedback_sign, est.choice.focus);
+        assert_eq!(
+            est.focus, want,
+            "feedback sign {}: {}",
+            case.feedback_sign, est.choice.focus
+        );
     }
 }

@@ -416,7 +416,11 @@ impl LagSums {
             }
             let pairs = (self.n - j) as f64;
             let centred = self.prod[j] - mu * ((self.sum - head) + (self.sum - tail)) + pairs * mu * mu;
-            let w = if j == 0 { 1.0 } else { 2.0 * (1.0 - j as f64 / (lags as f64 + 1.0)) };
+            let w = if j == 0 {
+                1.0
+            } else {
+                2.0 * (1.0 - j as f64 / (lags as f64 + 1.0))
+            };
             total += w * centred;
         }
         total

@@ -80,7 +80,8 @@ fn split_as_bench(name: &str) -> (Vec<washout_ident::IoData>, Vec<washout_ident:
 /// (nfoursid and SIPPY's N4SID, MOESP, CVA, PARSIM-K with and without D, scored by the
 /// script's own numpy simulation with x0 by least squares): (best at `order`, best at any order).
 fn best_peers(record: &str, order: usize) -> (f64, f64) {
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/peers.json")).unwrap();
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/peers.json")).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let rec = &v["records"][record];
     let at = rec["best_peer"][order.to_string()]["fit"].as_f64().unwrap();
@@ -103,10 +104,21 @@ fn defaults_within_five_points_of_the_best_peer_on_measured_records() {
         let dt = est_data[0].dt;
         let (at_ref, any) = best_peers(record, reference);
         let auto = estimate(&est_data, dt, &EstimateOptions::default()).unwrap();
-        assert_eq!(auto.focus, Focus::Simulation, "{record}: open-loop data, yet {}", auto.choice.focus);
+        assert_eq!(
+            auto.focus,
+            Focus::Simulation,
+            "{record}: open-loop data, yet {}",
+            auto.choice.focus
+        );
         let fit = heldout(&auto, &val, Focus::Simulation).unwrap_or(f64::NEG_INFINITY);
-        eprintln!("{record}: defaults {fit:.2} % at order {} (best peer {any:.2} %)", auto.subspace.order);
-        assert!(fit >= any - 5.0, "{record}: defaults give {fit:.2} %, the best peer {any:.2} %");
+        eprintln!(
+            "{record}: defaults {fit:.2} % at order {} (best peer {any:.2} %)",
+            auto.subspace.order
+        );
+        assert!(
+            fit >= any - 5.0,
+            "{record}: defaults give {fit:.2} %, the best peer {any:.2} %"
+        );
         let fixed = EstimateOptions {
             subspace: Options {
                 order: Some(reference),
@@ -118,6 +130,9 @@ fn defaults_within_five_points_of_the_best_peer_on_measured_records() {
         let sim = estimate(&est_data, dt, &fixed).unwrap();
         let fit = heldout(&sim, &val, Focus::Simulation).unwrap_or(f64::NEG_INFINITY);
         eprintln!("{record}: simulation focus, order {reference}: {fit:.2} % (best peer {at_ref:.2} %)");
-        assert!(fit >= at_ref - 1.0, "{record} order {reference}: {fit:.2} % against the best peer's {at_ref:.2} %");
+        assert!(
+            fit >= at_ref - 1.0,
+            "{record} order {reference}: {fit:.2} % against the best peer's {at_ref:.2} %"
+        );
     }
 }
