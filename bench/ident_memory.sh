@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Peak memory and wall time of `washout identify` on a long record: N = 1e7 SISO closed-loop
-# samples (bench/ssarx_sim.py, 4th-order plant), order 4, past = future = 20. The streaming
-# estimator keeps O((p+f)²) numbers (the triangular factor of the window data, a few blocks of
-# 256 window rows, the last p+f samples), so the peak RSS should not grow with N.
+# samples (bench/ssarx_sim.py, 4th-order plant), order 4, past = future = 20. The CSV is parsed
+# once into a record that keeps at most 16 MiB of samples in memory (the rest in an anonymous
+# temporary file, read back by each pass), and the estimators keep O((p+f)²) numbers (the window
+# Gram matrix or triangular factor, lagged sums, a few blocks of samples), so the peak RSS should
+# not grow with N beyond the 16 MiB.
 #
 # Run from the repository root:  bash bench/ident_memory.sh
 # Environment: N (samples, default 10000000), DIGITS (significant digits in the CSV, default 8),

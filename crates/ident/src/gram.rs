@@ -418,9 +418,9 @@ impl GramAccumulator {
                 }
             }
         }
-        for c in 0..d {
+        for (c, mc) in mu.iter().enumerate() {
             let raw = tsum(0, c, c);
-            let centered = raw - n as f64 * mu[c] * mu[c];
+            let centered = raw - n as f64 * mc * mc;
             self.sumsq[c] += centered;
             if centered > 0.0 {
                 self.cancel = self.cancel.max(raw / centered);

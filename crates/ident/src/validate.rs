@@ -173,9 +173,9 @@ fn recurse_any(c: Chain<'_>, ld: usize, rows: usize) {
     let n = c.x.len();
     let mut nx = vec![0.0f64; n];
     for k in 0..rows {
-        for l in 0..n {
+        for (l, v) in nx.iter_mut().enumerate() {
             c.states[l * ld + k] = c.x[l];
-            nx[l] = c.g[l * ld + k]
+            *v = c.g[l * ld + k]
                 + c.f[l * n..(l + 1) * n]
                     .iter()
                     .zip(c.x.iter())

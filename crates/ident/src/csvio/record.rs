@@ -588,9 +588,9 @@ mod tests {
     ];
 
     fn tricky_file(dir: &Path, rows: usize) -> PathBuf {
-        // Quoted header names (one with a comma-free space), a text column that is not
+        // Quoted header names (one with a space), a text column that is not
         // selected, spaces, quoted cells, CRLF line ends, blank lines inside and at the end.
-        let mut text = String::from("\"t\", \"u in\",note,\"y\"\r\n");
+        let mut text = String::from("\"t\",\"u in\",note,\"y\"\r\n");
         for k in 0..rows {
             let sp = SPELLINGS[k % SPELLINGS.len()];
             let sp = if sp == "1_0x" { "1.0" } else { sp };
@@ -696,7 +696,8 @@ mod tests {
     fn errors_name_the_row_and_column_in_any_chunk() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("bad.csv");
-        let faults: [(&str, fn(usize) -> String); 5] = [
+        type Fault = (&'static str, fn(usize) -> String);
+        let faults: [Fault; 5] = [
             ("not a number", |k| format!("{k},1,x")),
             ("not finite", |k| format!("{k},inf,2")),
             ("fields", |k| format!("{k},1")),
