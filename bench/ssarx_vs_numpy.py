@@ -8,9 +8,12 @@ digits so that the file holds exactly the arrays in memory) to a temporary folde
 side by side in one run, with wall clock and the median of --repeats runs each:
 
 * ours     `washout identify DATA.csv --input u --output y --order 4 --past 20 --future 20
-             -o MODEL.json --force` — the whole command: process start, CSV parse, estimate,
-             and what the command does besides (a second pass over the CSV for the validation
-             report, the report and an SVG plot written beside the model);
+             --refine none -o MODEL.json --force` — the whole command: process start, CSV
+             parse (once, in parallel chunks), the subspace estimate (refinement is on by
+             default; `--refine none` keeps the estimate the numpy reference computes), and
+             what the command does besides (the feedthrough check and the validation report,
+             passes over the parsed samples; the report and an SVG plot written beside the
+             model);
 * numpy    ssarx_reference.ssarx on the arrays in memory (estimator only), and separately the
            time numpy needs to load the same CSV (pandas.read_csv if installed, else
            np.loadtxt), so two ratios are printed: estimator only (favours numpy: our time
@@ -104,7 +107,7 @@ def median_time(fn, repeats, warmup=False):
 
 def run_ours(exe, csv, model, repeats):
     cmd = [exe, "identify", csv, "--input", "u", "--output", "y", "--order", str(ORDER),
-           "--past", str(PAST), "--future", str(FUTURE), "-o", model, "--force"]
+           "--past", str(PAST), "--future", str(FUTURE), "--refine", "none", "-o", model, "--force"]
 
     def call():
         res = subprocess.run(cmd, capture_output=True, text=True)
@@ -197,6 +200,8 @@ def main():
     ap.add_argument("--blas-threads", type=int, default=1, help="BLAS threads of numpy/nfoursid")
     ap.add_argument("--tol", type=float, default=1e-6, help="largest pole difference ours/numpy")
     ap.add_argument("--keep", help="folder for the CSV and model files (default: a temporary one)")
+    ap.add_argument("--target", type=float, default=50.0,
+                    help="whole-process ratio (numpy load + estimate / ours) the largest N should reach")
     args = ap.parse_args()
     exe = washout_binary(args.washout)
     have_nfoursid = not args.no_nfoursid
@@ -224,7 +229,7 @@ def main():
             ssarx_sim.write_csv(csv, u, y)
             row = {"n": n, "mb": os.path.getsize(csv) / 1e6}
 
-            row["ours"], mats, _ = run_ours(exe, csv, model, args.repeats)
+            row["ours"], mats, row["report"] = run_ours(exe, csv, model, args.repeats)
             row["ours_est"], p_est = run_ours_estimator(csv, args.repeats)
             row["load"], (u2, y2) = median_time(lambda: load_csv(csv), args.repeats, warmup=True)
             if not (np.array_equal(u, u2) and np.array_equal(y, y2)):
@@ -271,8 +276,9 @@ def main():
               f"{fmt(r['load']):>8} {fmt(r['load'] + r['numpy']):>11} "
               f"{(r['load'] + r['numpy']) / r['ours']:>7.1f} {fmt(r['nf']):>9} {nf_ratio:>7} "
               f"{r['dpole']:>10.1e} {r['dmarkov']:>9.1e}  {r['nf_note']}")
-    print("ratios = other / ours. ours = the whole `washout identify` command (reads the CSV twice:")
-    print("estimation and validation; also writes the report and plot);")
+    print("ratios = other / ours. ours = the whole `washout identify --refine none` command (parses the")
+    print("CSV once; the feedthrough check and validation report are passes over the parsed samples;")
+    print("also writes the report and plot);")
     print("numpy est = the reference estimator on in-memory arrays; np csv+est adds the CSV load;")
     print("nfoursid = PO-MOESP on an in-memory DataFrame (estimator only).")
     print(f"pole diff = largest |pole ours - pole numpy| (matched), must be <= {args.tol:g}; "
@@ -282,6 +288,16 @@ def main():
     for r in rows:
         print(f"{r['n']:>9} {r['err_ours']:>12.2e} {r['err_numpy']:>13.2e} "
               f"{'-' if r['err_nf'] is None else format(r['err_nf'], '.2e'):>16}")
+    big = max(rows, key=lambda r: r["n"])
+    whole = (big["load"] + big["numpy"]) / big["ours"]
+    print()
+    print(f"whole-process ratio at N = {big['n']}: numpy CSV load + estimate {big['load'] + big['numpy']:.3g} s "
+          f"/ washout identify {big['ours']:.3g} s = {whole:.1f}x (target >= {args.target:g}x)")
+    for line in big.get("report", "").splitlines():
+        if line.startswith("accumulation:"):
+            print(f"  ours: {line}")
+    if whole < args.target:
+        print(f"BELOW TARGET: {whole:.1f}x < {args.target:g}x")
     if failed:
         print(f"FAILED: pole difference above {args.tol:g}")
         return 1

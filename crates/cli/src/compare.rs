@@ -94,7 +94,7 @@ pub fn run(args: CompareArgs) -> Result<(), Failure> {
         lags: args.lags,
         plot_samples: if args.plot.is_some() { PLOT_SAMPLES } else { 0 },
     };
-    let report = compare_report(&model, &data.experiments, &args.inputs, &args.outputs, &opts)?;
+    let report = compare_report(&model, &data.record, &args.inputs, &args.outputs, &opts)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report.json).unwrap_or_default());
     } else {

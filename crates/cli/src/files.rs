@@ -5,6 +5,7 @@
 use crate::fail::{in_file, Failure};
 use std::path::{Path, PathBuf};
 use washout_core::format::ModelFile;
+use washout_ident::csvio::CsvRecord;
 
 /// Reads and validates a model JSON file.
 pub fn read_model(path: &Path) -> Result<ModelFile, Failure> {
@@ -51,51 +52,37 @@ pub fn write_atomic(path: &Path, contents: &str) -> Result<(), Failure> {
         .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))
 }
 
-/// The experiments, and the sampling time their `t` columns give (if they have one).
+/// The experiments (a [`CsvRecord`], one experiment per file, each file read once), and the
+/// sampling time their `t` columns give (if they have one).
 pub struct Experiments {
-    pub experiments: Vec<washout_ident::IoData>,
+    pub record: CsvRecord,
     pub dt_from_t: Option<(f64, PathBuf)>,
 }
 
-/// Reads one experiment per file, in memory (`csvio::read_csv`), with the named columns; the
-/// files with a `t` column must agree on the sampling time. The one place the commands read
-/// data files, so that a streaming CSV `Record` can replace it.
+/// Reads one experiment per file with the named columns (`csvio::CsvRecord`: parsed once, in
+/// parallel chunks; memory bounded whatever the length); the files with a `t` column must
+/// agree on the sampling time. The one place the commands read data files.
 pub fn read_experiments(
     paths: &[PathBuf],
     inputs: &[String],
     outputs: &[String],
     dt: Option<f64>,
 ) -> Result<Experiments, Failure> {
-    let mut experiments = Vec::new();
+    let record = CsvRecord::open(paths, inputs, outputs, dt).map_err(crate::fail::ident)?;
     let mut dt_from_t: Option<(f64, PathBuf)> = None;
-    for p in paths {
-        let e = washout_ident::csvio::read_csv(p, inputs, outputs, dt).map_err(crate::fail::ident)?;
-        if dt.is_none() && has_time_column(p)? && e.len() >= 2 {
-            if let Some((d0, p0)) = &dt_from_t {
-                if (e.dt - d0).abs() > 1e-6 * d0 {
-                    return Err(Failure::input(format!(
-                        "{}: sampling time {} s differs from {d0} s of {}",
-                        p.display(),
-                        e.dt,
-                        p0.display()
-                    )));
-                }
-            } else {
-                dt_from_t = Some((e.dt, p.clone()));
+    for (p, step) in paths.iter().zip(record.time_steps()) {
+        let Some(step) = step else { continue };
+        if let Some((d0, p0)) = &dt_from_t {
+            if (step - d0).abs() > 1e-6 * d0 {
+                return Err(Failure::input(format!(
+                    "{}: sampling time {step} s differs from {d0} s of {}",
+                    p.display(),
+                    p0.display()
+                )));
             }
+        } else {
+            dt_from_t = Some((step, p.clone()));
         }
-        experiments.push(e);
     }
-    Ok(Experiments { experiments, dt_from_t })
-}
-
-/// Whether the header row of a CSV file names a `t` column.
-fn has_time_column(path: &Path) -> Result<bool, Failure> {
-    use std::io::BufRead;
-    let f = std::fs::File::open(path).map_err(|e| Failure::input(format!("cannot open {}: {e}", path.display())))?;
-    let mut header = String::new();
-    std::io::BufReader::new(f)
-        .read_line(&mut header)
-        .map_err(|e| Failure::input(format!("cannot read {}: {e}", path.display())))?;
-    Ok(header.split(',').any(|h| h.trim().trim_matches('"') == "t"))
+    Ok(Experiments { record, dt_from_t })
 }

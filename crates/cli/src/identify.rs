@@ -1,6 +1,7 @@
 //! `washout identify DATA.csv… --input NAME… --output NAME… [--order N] -o MODEL.json`
 //!
-//! Reads the files (one experiment each, in memory for now: `files::read_experiments`), then
+//! Reads the files once (one experiment each, `files::read_experiments`: a CSV record whose
+//! passes replay the parsed samples, memory bounded whatever the length), then
 //! `washout_ident::estimate`: the SSARX estimate, the order and feedthrough chosen on held-out
 //! data unless given, and the prediction-error refinement (`--focus`, `--refine`); then one
 //! validation pass over the estimation data, and `--validate` files through the report of
@@ -15,6 +16,7 @@ use clap::{Args, ValueEnum};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use washout_core::format::ModelFile;
+use washout_ident::csvio::CsvRecord;
 use washout_ident::estimate::{self, Estimate, EstimateOptions, Feedthrough};
 use washout_ident::pem::{Focus, Status};
 use washout_ident::subspace::{Method, Options};
@@ -129,10 +131,10 @@ fn beside(model: &Path, suffix: &str) -> PathBuf {
 
 /// The data files (one experiment per file) and the sampling time (`--dt`, else the `t`
 /// column, else 1).
-fn read_record(paths: &[PathBuf], args: &IdentifyArgs) -> Result<(Vec<washout_ident::IoData>, f64), Failure> {
+fn read_record(paths: &[PathBuf], args: &IdentifyArgs) -> Result<(CsvRecord, f64), Failure> {
     let data = files::read_experiments(paths, &args.inputs, &args.outputs, args.dt)?;
     let dt = args.dt.or(data.dt_from_t.map(|(dt, _)| dt)).unwrap_or(1.0);
-    Ok((data.experiments, dt))
+    Ok((data.record, dt))
 }
 
 pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
@@ -295,6 +297,7 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
         c.regression * c.regression,
         c.past
     );
+    let _ = writeln!(o, "accumulation: {}", id.accumulation);
     if let Some(rc) = id.input_rcond {
         if rc < 1e-8 {
             let _ = writeln!(o, "warning: the input is not persistently exciting of order {} (rcond of its covariance {rc:.1e}); the estimate may be unreliable", id.past + id.future);

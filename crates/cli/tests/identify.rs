@@ -94,6 +94,14 @@ fn identifies_a_closed_loop_and_writes_model_report_plot() {
     let squared = number_after(&report, "(the normal equations would have ");
     assert!(kappa > 1.0 && kappa < 1e8, "condition number {kappa}");
     assert!((squared / (kappa * kappa) - 1.0).abs() < 0.01, "{squared} vs {kappa}^2");
+    // How the window factor was computed: this well-conditioned loop takes the Gram route,
+    // whose error bound the line states.
+    let acc = report
+        .lines()
+        .find(|l| l.starts_with("accumulation: "))
+        .expect("an accumulation line");
+    assert!(acc.contains("Gram matrix of lagged products"), "{acc}");
+    assert!(number_after(acc, "kappa^2 u g = ") <= 1e-8, "{acc}");
     let past_line = report.lines().find(|l| l.starts_with("past: ")).expect("a past line");
     assert!(past_line.contains("chosen so that"), "{past_line}");
     let rho = number_after(past_line, "rho = ");

@@ -34,6 +34,12 @@
 //! one (another update). Finally the columns are scaled so that every channel has unit RMS
 //! (a column scaling keeps R triangular). The result has exactly the Gram matrix of the
 //! earlier covariance accumulator: centered per experiment, pooled RMS scaling.
+//!
+//! [`accumulate_record`] first takes the faster Gram route of [`crate::gram`] (the same R from
+//! lagged products and a Cholesky factorization, O(L·d²) per sample) and keeps it only when
+//! its error bound κ(R)²·u·g is at most [`crate::gram::GRAM_TOLERANCE`]; otherwise (the
+//! ill-conditioned closed-loop records above) it runs this square-root accumulation in a
+//! second pass. [`StackFactor::accumulation`] records which.
 
 use crate::error::{IdentError, Result};
 use crate::history::History;
@@ -67,6 +73,43 @@ pub struct StackFactor {
     pub scale: Vec<f64>,
     /// Mean of each channel [y; u], per experiment (the operating points).
     pub means: Vec<Vec<f64>>,
+    /// How R was computed.
+    pub accumulation: Accumulation,
+}
+
+/// How a [`StackFactor`] was computed: the Gram route of [`crate::gram`] (one pass of lagged
+/// products, Cholesky) or the square-root accumulation of this module.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Accumulation {
+    /// Lagged products and Cholesky; `condition` = κ(R), `bound` = κ(R)²·u·g, the relative
+    /// error bound of the regressions ([`crate::gram`]), at most [`crate::gram::GRAM_TOLERANCE`]
+    /// when chosen automatically.
+    Gram { condition: f64, bound: f64 },
+    /// Block Householder updates of the square-root form. `gram_bound`: the bound of the
+    /// Gram route that was tried first and rejected (∞: its Cholesky factorization failed;
+    /// None: not tried).
+    SquareRoot { gram_bound: Option<f64> },
+}
+
+impl std::fmt::Display for Accumulation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let tol = crate::gram::GRAM_TOLERANCE;
+        match self {
+            Accumulation::Gram { condition, bound } => write!(
+                f,
+                "Gram matrix of lagged products, Cholesky factor (kappa(R) = {condition:.2e}; error bound kappa^2 u g = {bound:.1e} <= {tol:.0e})"
+            ),
+            Accumulation::SquareRoot { gram_bound: Some(b) } if b.is_finite() => write!(
+                f,
+                "square-root (block Householder) in a second pass: the Gram matrix would lose too many digits (kappa^2 u g = {b:.1e} > {tol:.0e})"
+            ),
+            Accumulation::SquareRoot { gram_bound: Some(_) } => write!(
+                f,
+                "square-root (block Householder) in a second pass: the Gram matrix is not numerically positive definite"
+            ),
+            Accumulation::SquareRoot { gram_bound: None } => write!(f, "square-root (block Householder)"),
+        }
+    }
 }
 
 impl StackFactor {
@@ -98,6 +141,7 @@ impl StackFactor {
             factor: self.factor.view((0, 0), (q, q)).into_owned(),
             scale: self.scale.clone(),
             means: self.means.clone(),
+            accumulation: self.accumulation.clone(),
             ..*self
         })
     }
@@ -495,6 +539,7 @@ impl Accumulator {
             samples: self.samples,
             scale,
             means: self.means,
+            accumulation: Accumulation::SquareRoot { gram_bound: None },
         })
     }
 }
@@ -506,8 +551,70 @@ pub fn accumulate(data: &[crate::IoData], past: usize, future: usize) -> Result<
     accumulate_record(&data, past, future)
 }
 
-/// Accumulates the factor of a record's windows for past p and future f (one pass).
+/// Window factors already accumulated from an immutable record, by (past, future): the
+/// estimators ask for the same factor several times (the feedthrough check, the final
+/// estimate), and a record whose samples cannot change ([`crate::csvio::CsvRecord`]) keeps
+/// them here ([`Record::factor_memo`]). At most [`FactorMemo::CAPACITY`] factors of
+/// (L·d)² numbers each, the oldest dropped first.
+#[derive(Debug, Default)]
+pub struct FactorMemo {
+    entries: std::sync::Mutex<Vec<((usize, usize), StackFactor)>>,
+}
+
+impl FactorMemo {
+    pub const CAPACITY: usize = 4;
+
+    fn get(&self, past: usize, future: usize) -> Option<StackFactor> {
+        let entries = self.entries.lock().ok()?;
+        entries
+            .iter()
+            .find(|(k, _)| *k == (past, future))
+            .map(|(_, f)| f.clone())
+    }
+
+    fn put(&self, past: usize, future: usize, factor: &StackFactor) {
+        if let Ok(mut entries) = self.entries.lock() {
+            if entries.len() >= Self::CAPACITY {
+                entries.remove(0);
+            }
+            entries.push(((past, future), factor.clone()));
+        }
+    }
+}
+
+/// Accumulates the factor of a record's windows for past p and future f: the Gram route of
+/// [`crate::gram`] (one pass), kept when its error bound is at most
+/// [`crate::gram::GRAM_TOLERANCE`]; else the square-root accumulation in a second pass.
+/// [`StackFactor::accumulation`] says which. A record with a [`FactorMemo`] gives a factor it
+/// was asked for before without a pass.
 pub fn accumulate_record(data: &dyn Record, past: usize, future: usize) -> Result<StackFactor> {
+    if let Some(memo) = data.factor_memo() {
+        if let Some(f) = memo.get(past, future) {
+            return Ok(f);
+        }
+        let f = accumulate_fresh(data, past, future)?;
+        memo.put(past, future, &f);
+        return Ok(f);
+    }
+    accumulate_fresh(data, past, future)
+}
+
+fn accumulate_fresh(data: &dyn Record, past: usize, future: usize) -> Result<StackFactor> {
+    let gram = crate::gram::accumulate(data, past, future)?;
+    match gram.factor {
+        Some(f) if gram.bound <= crate::gram::GRAM_TOLERANCE => Ok(f),
+        _ => {
+            let mut f = accumulate_square_root(data, past, future)?;
+            f.accumulation = Accumulation::SquareRoot {
+                gram_bound: Some(gram.bound),
+            };
+            Ok(f)
+        }
+    }
+}
+
+/// The square-root accumulation alone (one pass), whatever the conditioning.
+pub fn accumulate_square_root(data: &dyn Record, past: usize, future: usize) -> Result<StackFactor> {
     accumulate_into(data, past, future, |a| a)
 }
 
@@ -652,6 +759,69 @@ mod tests {
         let want = sub.tr_mul(&sub);
         let err = (&want - short.gram()).norm() / want.norm();
         assert!(err < 1e-12, "with_past: {err:.3e}");
+    }
+
+    /// The Gram route (lagged products, Cholesky) against the explicitly built window data and
+    /// against the square-root accumulator, on records that cross its blocks of samples, end
+    /// exactly on a block boundary, and are shorter than a block: the same Gram matrix, the
+    /// same R up to the signs of its rows, the same means, scales and window count; and the
+    /// automatic choice keeps it (the data are well conditioned).
+    #[test]
+    fn gram_route_equals_the_explicit_window_data() {
+        let (p, f) = (4, 3);
+        let b = crate::gram::BLOCK;
+        let data = [
+            record(b + 2500, 5.0, 0.2),
+            record(2 * b, -2.0, 1.0),
+            record(12, 40.0, 2.0),
+        ];
+        let g = crate::gram::accumulate(&data.as_slice(), p, f).unwrap();
+        let fac = g.factor.clone().unwrap();
+        let (big, means, sc) = explicit(&data, p, f, |o, c| fac.index(o, c));
+        let phi = big.tr_mul(&big);
+        let err = (&phi - fac.gram()).norm() / phi.norm();
+        assert!(err < 1e-12, "relative difference of the Gram matrices {err:.3e}");
+        let sq = accumulate_square_root(&data.as_slice(), p, f).unwrap();
+        assert_eq!(sq.accumulation, Accumulation::SquareRoot { gram_bound: None });
+        let q = fac.factor.nrows();
+        for i in 0..q {
+            let s = sq.factor[(i, i)].signum() * fac.factor[(i, i)].signum();
+            for j in 0..q {
+                let diff = (s * fac.factor[(i, j)] - sq.factor[(i, j)]).abs();
+                assert!(
+                    diff < 1e-9 * sq.factor[(0, 0)].abs(),
+                    "R[{i},{j}]: {} vs {}",
+                    fac.factor[(i, j)],
+                    sq.factor[(i, j)]
+                );
+            }
+        }
+        assert_eq!((fac.windows, fac.samples), (sq.windows, sq.samples));
+        assert_eq!(fac.windows, big.nrows());
+        for (got, want) in fac.means.iter().zip(&means) {
+            for (a, b) in got.iter().zip(want) {
+                assert!((a - b).abs() < 1e-12 * (1.0 + b.abs()), "mean {a} vs {b}");
+            }
+        }
+        for (a, b) in fac.scale.iter().zip(&sc) {
+            assert!((a - b).abs() < 1e-12 * b);
+        }
+        assert!(g.bound <= crate::gram::GRAM_TOLERANCE, "bound {:.2e}", g.bound);
+        let auto = accumulate_record(&data.as_slice(), p, f).unwrap();
+        assert!(matches!(auto.accumulation, Accumulation::Gram { bound, .. } if bound == g.bound));
+        // Errors as in the square-root path.
+        let short = [record(6, 0.0, 0.3)];
+        assert!(matches!(
+            crate::gram::accumulate(&short.as_slice(), p, f),
+            Err(IdentError::TooShort { have: 6, need: 7, .. })
+        ));
+        let mut bad = record(50, 0.0, 0.1);
+        bad.u[(17, 0)] = f64::NAN;
+        // (IoData::new would refuse the NaN; the record trait takes it as it is.)
+        assert!(matches!(
+            crate::gram::accumulate(&std::slice::from_ref(&bad), p, f),
+            Err(IdentError::NonFinite { sample: 17, ref column }) if column == "u1"
+        ));
     }
 
     /// Memory independent of N: the accumulator stores the same numbers after 1e3 and 1e5

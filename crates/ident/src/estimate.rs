@@ -428,8 +428,14 @@ fn ambiguous_direct_term(data: &dyn Record, free: &Identified, zero: &Identified
         return Ok(None);
     }
     let lags = 25;
-    let (rf, band) = cross_correlations(data, free, lags)?;
-    let (r0, _) = cross_correlations(data, zero, lags)?;
+    // The two validation passes are independent: side by side on two threads.
+    let (with_d, without_d) = std::thread::scope(|s| {
+        let other = s.spawn(|| cross_correlations(data, zero, lags));
+        let first = cross_correlations(data, free, lags);
+        (first, other.join())
+    });
+    let (rf, band) = with_d?;
+    let (r0, _) = without_d.map_err(|_| IdentError::Internal("a validation thread stopped".into()))??;
     let feedback = Feedback::from_cross(&rf, band);
     let lag0 = r0.iter().flatten().map(|r| r[lags].abs()).fold(0.0f64, f64::max);
     if feedback.seen() && lag0 > band {

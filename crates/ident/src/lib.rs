@@ -4,11 +4,16 @@
 //!
 //! * [`data`] — [`IoData`], a typed input–output record (one experiment), and combining
 //!   several experiments without gluing their boundaries together;
-//! * [`csvio`] — the CSV format of docs/formats.md, read as a stream (memory independent of length);
+//! * [`csvio`] — the CSV format of docs/formats.md: files read once, parsed in parallel chunks,
+//!   kept in memory up to a budget and beyond it in a temporary file (memory independent of
+//!   length), as a [`Record`];
 //! * [`cov`] — the one-pass accumulator of the square-root form of the stacked past/future
 //!   window data every method here is computed from: the triangular factor R (RᵀR = the
 //!   stacked covariance, which is never formed), per-experiment detrending, scaling to unit RMS;
 //! * [`qrupdate`] — the blocked Householder update [R; rows] → R behind it;
+//! * [`gram`] — the fast route to the same factor when the data allow it: the window Gram
+//!   matrix from lagged products (O(L·d²) per sample), its Cholesky factor, and the error
+//!   bound that decides whether it is kept;
 //! * [`arx`] — high-order ARX by (ridge-regularized) least squares, by QR from the factor;
 //! * [`subspace`] — SSARX (Jansson 2003, paper Section IV.A steps 1–4) and an open-loop CVA
 //!   (N4SID family) comparator, order selection from the canonical correlations, the
@@ -33,8 +38,10 @@ pub mod csvio;
 pub mod data;
 pub mod error;
 pub mod estimate;
+pub mod gram;
 mod history;
 mod initial;
+mod lagged;
 pub mod pem;
 pub mod qrupdate;
 pub mod record;

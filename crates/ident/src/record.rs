@@ -32,6 +32,12 @@ pub trait Record: Sync {
     fn lengths(&self) -> Result<Vec<usize>> {
         counted_lengths(self)
     }
+    /// A memo of window factors, for records whose samples never change (default: none):
+    /// [`crate::cov::accumulate_record`] then accumulates each (past, future) factor once
+    /// however often the estimators ask for it.
+    fn factor_memo(&self) -> Option<&crate::cov::FactorMemo> {
+        None
+    }
     /// Channel names [outputs…, inputs…] for messages (default y1…, u1…).
     fn names(&self) -> Vec<String> {
         let (m, r) = self.channels();

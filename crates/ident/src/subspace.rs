@@ -123,6 +123,8 @@ pub struct Identified {
     pub predictor_stable: bool,
     /// Condition numbers of the regressions (square-root data).
     pub conditioning: Conditioning,
+    /// How the factor was accumulated (Gram route or square-root form).
+    pub accumulation: cov::Accumulation,
     /// How the past was chosen, ρ(A − KC) and ρ^p.
     pub past_choice: PastChoice,
     /// Reciprocal condition of the inputs' block of the window covariance (order p + f):
@@ -614,6 +616,7 @@ fn identify_fixed(cov: &StackFactor, dt: f64, opts: &Options) -> Result<Identifi
             regression: regression_cond,
             past: past_cond,
         },
+        accumulation: cov.accumulation.clone(),
         input_rcond: input_excitation(cov),
         past_choice: PastChoice {
             given: true,

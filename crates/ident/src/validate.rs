@@ -15,9 +15,8 @@
 //! comparison of [`crate::compare`].
 
 use crate::error::{IdentError, Result};
-use crate::history::History;
 use crate::record::{Record, Sink};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use washout_core::StateSpace;
 
 /// One plotted sample: time, measured y, one-step prediction, simulation (per output).
@@ -37,21 +36,36 @@ pub struct Validation {
     pub tail: Vec<TailSample>,
 }
 
-/// Streaming validator; feed experiments with [`push`](Validator::push) and
-/// [`end_experiment`](Validator::end_experiment).
+/// Streaming validator; feed experiments with [`push`](Validator::push) (or blocks of samples
+/// with [`push_rows`](Validator::push_rows)) and [`end_experiment`](Validator::end_experiment).
+///
+/// Blocks of samples are processed in three steps: the input terms of the predictor
+/// x̂⁺ = (A − KC) x̂ + (B − KD) u + K y and of the simulation x⁺ = A x + B u for the whole block
+/// (matrix products), the two state recursions (the only serial part: n² multiply–adds per
+/// sample and state, written out for n ≤ 8), and the outputs C x + D u of the block (matrix
+/// products). The predictor is the same as x̂⁺ = A x̂ + B u + K e, e = y − C x̂ − D u.
 pub struct Validator {
-    a: DMatrix<f64>,
-    b: DMatrix<f64>,
-    c: DMatrix<f64>,
-    d: DMatrix<f64>,
-    k: DMatrix<f64>,
+    m: usize,
+    r: usize,
+    /// A − KC and A (n×n, row-major), for the recursions.
+    a_pred: Vec<f64>,
+    a_sim: Vec<f64>,
+    /// [B − KD, K]ᵀ ((r+m)×n), Bᵀ (r×n), Cᵀ (n×m), Dᵀ (r×m).
+    in_pred: DMatrix<f64>,
+    b_t: DMatrix<f64>,
+    c_t: DMatrix<f64>,
+    d_t: DMatrix<f64>,
+    /// A, for the stability test.
+    a_matrix: DMatrix<f64>,
     dt: f64,
     tail_len: usize,
     means: Vec<Vec<f64>>,
     exp: usize,
     t: usize,
-    xp: DVector<f64>,
-    xs: DVector<f64>,
+    xp: Vec<f64>,
+    xs: Vec<f64>,
+    /// The simulation state left the finite numbers (unstable model): it stays NaN.
+    diverged: bool,
     // Sums.
     n: usize,
     sy: Vec<f64>,
@@ -59,17 +73,117 @@ pub struct Validator {
     sep: Vec<f64>,
     ses: Vec<f64>,
     tests: ResidualSums,
-    // Work vectors.
-    yd: DVector<f64>,
-    ud: DVector<f64>,
-    yp: DVector<f64>,
-    ys: DVector<f64>,
-    e: DVector<f64>,
-    tmp: DVector<f64>,
+    // Block work space (column-major, VALIDATE_BLOCK rows): [u, y] detrended, the input terms,
+    // the states, the outputs.
+    v: DMatrix<f64>,
+    g: DMatrix<f64>,
+    g_sim: DMatrix<f64>,
+    states: DMatrix<f64>,
+    states_sim: DMatrix<f64>,
+    out: DMatrix<f64>,
+    e: DMatrix<f64>,
+    ys: DMatrix<f64>,
     tail: std::collections::VecDeque<TailSample>,
     /// Samples expected in all (when known): the plot tail is recorded only near the end.
     expected: usize,
     time: f64,
+}
+
+/// Samples per block of [`Validator::push_rows`].
+const VALIDATE_BLOCK: usize = 1024;
+
+/// Row-major copy of a matrix.
+fn row_major(a: &DMatrix<f64>) -> Vec<f64> {
+    a.transpose().as_slice().to_vec()
+}
+
+/// One state recursion x(k+1) = F x(k) + g(k): F row-major n×n, the input terms g and the
+/// states (x(k) stored at row k) column-major with leading dimension `ld`; x ends as x(rows).
+struct Chain<'a> {
+    f: &'a [f64],
+    x: &'a mut [f64],
+    g: &'a [f64],
+    states: &'a mut [f64],
+}
+
+/// Runs one or two recursions of the same order over `rows` samples, side by side.
+fn recurse(a: Chain<'_>, b: Option<Chain<'_>>, ld: usize, rows: usize) {
+    macro_rules! fixed {
+        ($($n:literal)*) => {
+            match a.x.len() {
+                $($n => {
+                    recurse_fixed::<$n>(a, b, ld, rows)
+                })*
+                _ => {
+                    recurse_any(a, ld, rows);
+                    if let Some(b) = b {
+                        recurse_any(b, ld, rows);
+                    }
+                }
+            }
+        };
+    }
+    fixed!(1 2 3 4 5 6 7 8)
+}
+
+#[inline(always)]
+fn recurse_fixed<const N: usize>(a: Chain<'_>, b: Option<Chain<'_>>, ld: usize, rows: usize) {
+    let load = |c: &Chain<'_>| {
+        let mut fm = [[0.0f64; N]; N];
+        for (l, row) in fm.iter_mut().enumerate() {
+            row.copy_from_slice(&c.f[l * N..(l + 1) * N]);
+        }
+        let mut xv = [0.0f64; N];
+        xv.copy_from_slice(c.x);
+        (fm, xv)
+    };
+    #[inline(always)]
+    fn step<const N: usize>(fm: &[[f64; N]; N], xv: &mut [f64; N], g: &[f64], states: &mut [f64], ld: usize, k: usize) {
+        let mut nx = [0.0f64; N];
+        for l in 0..N {
+            states[l * ld + k] = xv[l];
+            let mut s = g[l * ld + k];
+            for q in 0..N {
+                s += fm[l][q] * xv[q];
+            }
+            nx[l] = s;
+        }
+        *xv = nx;
+    }
+    let (fa, mut xa) = load(&a);
+    match b {
+        Some(b) => {
+            let (fb, mut xb) = load(&b);
+            for k in 0..rows {
+                step(&fa, &mut xa, a.g, a.states, ld, k);
+                step(&fb, &mut xb, b.g, b.states, ld, k);
+            }
+            b.x.copy_from_slice(&xb);
+        }
+        None => {
+            for k in 0..rows {
+                step(&fa, &mut xa, a.g, a.states, ld, k);
+            }
+        }
+    }
+    a.x.copy_from_slice(&xa);
+}
+
+fn recurse_any(c: Chain<'_>, ld: usize, rows: usize) {
+    let n = c.x.len();
+    let mut nx = vec![0.0f64; n];
+    for k in 0..rows {
+        for (l, v) in nx.iter_mut().enumerate() {
+            c.states[l * ld + k] = c.x[l];
+            *v = c.g[l * ld + k]
+                + c.f[l * n..(l + 1) * n]
+                    .iter()
+                    .zip(c.x.iter())
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>();
+        }
+        c.x.copy_from_slice(&nx);
+    }
 }
 
 impl Validator {
@@ -94,31 +208,43 @@ impl Validator {
         let dt = model
             .dt()
             .ok_or_else(|| IdentError::Settings("validation needs a discrete-time model".into()))?;
+        let (a, b, c, d) = (model.a(), model.b(), model.c(), model.d());
+        let mut in_pred = DMatrix::zeros(r + m, n);
+        in_pred.rows_mut(0, r).copy_from(&(b - k * d).transpose());
+        in_pred.rows_mut(r, m).copy_from(&k.transpose());
+        let vb = VALIDATE_BLOCK;
         Ok(Validator {
-            a: model.a().clone(),
-            b: model.b().clone(),
-            c: model.c().clone(),
-            d: model.d().clone(),
-            k: k.clone(),
+            m,
+            r,
+            a_pred: row_major(&(a - k * c)),
+            a_sim: row_major(a),
+            in_pred,
+            b_t: b.transpose(),
+            c_t: c.transpose(),
+            d_t: d.transpose(),
+            a_matrix: a.clone(),
             dt,
             tail_len,
             means,
             exp: 0,
             t: 0,
-            xp: DVector::zeros(n),
-            xs: DVector::zeros(n),
+            xp: vec![0.0; n],
+            xs: vec![0.0; n],
+            diverged: false,
             n: 0,
             sy: vec![0.0; m],
             syy: vec![0.0; m],
             sep: vec![0.0; m],
             ses: vec![0.0; m],
             tests: ResidualSums::new(m, r, lags),
-            yd: DVector::zeros(m),
-            ud: DVector::zeros(r),
-            yp: DVector::zeros(m),
-            ys: DVector::zeros(m),
-            e: DVector::zeros(m),
-            tmp: DVector::zeros(n),
+            v: DMatrix::zeros(vb, r + m),
+            g: DMatrix::zeros(vb, n),
+            g_sim: DMatrix::zeros(vb, n),
+            states: DMatrix::zeros(vb, n),
+            states_sim: DMatrix::zeros(vb, n),
+            out: DMatrix::zeros(vb, m),
+            e: DMatrix::zeros(vb, m),
+            ys: DMatrix::zeros(vb, m),
             tail: Default::default(),
             expected: 0,
             time: 0.0,
@@ -131,59 +257,138 @@ impl Validator {
         self.expected = n;
     }
 
-    /// One sample of the current experiment. Allocates nothing except the plot tail.
+    /// One sample of the current experiment.
     pub fn push(&mut self, y: &[f64], u: &[f64]) -> Result<()> {
-        let (m, r) = (self.c.nrows(), self.b.ncols());
-        if y.len() != m || u.len() != r {
+        if y.len() != self.m || u.len() != self.r {
             return Err(IdentError::Dimension("sample size does not match the model".into()));
         }
+        self.push_rows(y, u)
+    }
+
+    /// Consecutive samples of the current experiment: outputs `y` (rows × m) and inputs `u`
+    /// (rows × r), row-major. Allocates nothing except the plot tail.
+    pub fn push_rows(&mut self, y: &[f64], u: &[f64]) -> Result<()> {
+        let (m, r) = (self.m, self.r);
+        let rows = y.len().checked_div(m).unwrap_or(0);
+        if y.len() != rows * m || u.len() != rows * r {
+            return Err(IdentError::Dimension("sample size does not match the model".into()));
+        }
+        let mut from = 0;
+        while from < rows {
+            let to = (from + VALIDATE_BLOCK).min(rows);
+            self.block(&y[from * m..to * m], &u[from * r..to * r], to - from);
+            from = to;
+        }
+        Ok(())
+    }
+
+    fn block(&mut self, y: &[f64], u: &[f64], rows: usize) {
+        let (m, r, ld) = (self.m, self.r, VALIDATE_BLOCK);
         let exp = self.exp.min(self.means.len().saturating_sub(1));
-        for i in 0..m {
-            self.yd[i] = y[i] - self.means.get(exp).map_or(0.0, |mu| mu[i]);
-        }
+        let mu: Vec<f64> = (0..m + r)
+            .map(|i| self.means.get(exp).and_then(|v| v.get(i)).copied().unwrap_or(0.0))
+            .collect();
+        // Detrended [u, y] of the block.
         for j in 0..r {
-            self.ud[j] = u[j] - self.means.get(exp).map_or(0.0, |mu| mu[m + j]);
+            let col = &mut self.v.as_mut_slice()[j * ld..j * ld + rows];
+            for (k, v) in col.iter_mut().enumerate() {
+                *v = u[k * r + j] - mu[m + j];
+            }
         }
-        // ŷ = C x̂ + D u, y_sim = C x_s + D u, e = y − ŷ.
-        self.yp.gemv(1.0, &self.c, &self.xp, 0.0);
-        self.yp.gemv(1.0, &self.d, &self.ud, 1.0);
-        self.ys.gemv(1.0, &self.c, &self.xs, 0.0);
-        self.ys.gemv(1.0, &self.d, &self.ud, 1.0);
-        self.e.copy_from(&self.yd);
-        self.e -= &self.yp;
-        // x̂ ← A x̂ + B u + K e ; x_s ← A x_s + B u.
-        self.tmp.gemv(1.0, &self.a, &self.xp, 0.0);
-        self.tmp.gemv(1.0, &self.b, &self.ud, 1.0);
-        self.tmp.gemv(1.0, &self.k, &self.e, 1.0);
-        std::mem::swap(&mut self.xp, &mut self.tmp);
-        self.tmp.gemv(1.0, &self.a, &self.xs, 0.0);
-        self.tmp.gemv(1.0, &self.b, &self.ud, 1.0);
-        std::mem::swap(&mut self.xs, &mut self.tmp);
-        if !self.xs.iter().all(|v| v.is_finite()) {
-            self.xs.fill(f64::NAN);
-        }
-        self.n += 1;
         for i in 0..m {
-            let ei = self.e[i];
-            self.sy[i] += self.yd[i];
-            self.syy[i] += self.yd[i] * self.yd[i];
-            self.sep[i] += ei * ei;
-            let es = self.yd[i] - self.ys[i];
-            self.ses[i] += if es.is_finite() { es * es } else { f64::INFINITY };
+            let col = &mut self.v.as_mut_slice()[(r + i) * ld..(r + i) * ld + rows];
+            for (k, v) in col.iter_mut().enumerate() {
+                *v = y[k * m + i] - mu[i];
+            }
         }
-        self.tests.push(self.e.as_slice(), self.ud.as_slice());
-        if self.tail_len > 0 && self.n + self.tail_len > self.expected {
-            let mu = self.means.get(exp).cloned().unwrap_or_else(|| vec![0.0; m + r]);
-            let add = |v: &DVector<f64>| v.iter().zip(&mu).map(|(a, b)| a + b).collect::<Vec<_>>();
-            self.tail
-                .push_back((self.time, y.to_vec(), add(&self.yp), add(&self.ys)));
+        let v = self.v.rows(0, rows);
+        let ud = v.columns(0, r);
+        let yd = v.columns(r, m);
+        // Input terms of both recursions, then the recursions side by side (independent
+        // chains: the processor overlaps them), then the outputs.
+        let sim = !self.diverged;
+        self.g.rows_mut(0, rows).gemm(1.0, &v, &self.in_pred, 0.0);
+        if sim {
+            self.g_sim.rows_mut(0, rows).gemm(1.0, &ud, &self.b_t, 0.0);
+        }
+        let pred = Chain {
+            f: &self.a_pred,
+            x: &mut self.xp,
+            g: self.g.as_slice(),
+            states: self.states.as_mut_slice(),
+        };
+        let simc = sim.then_some(Chain {
+            f: &self.a_sim,
+            x: &mut self.xs,
+            g: self.g_sim.as_slice(),
+            states: self.states_sim.as_mut_slice(),
+        });
+        recurse(pred, simc, ld, rows);
+        let mut out = self.out.rows_mut(0, rows);
+        out.gemm(1.0, &self.states.rows(0, rows), &self.c_t, 0.0);
+        out.gemm(1.0, &ud, &self.d_t, 1.0);
+        let mut e = self.e.rows_mut(0, rows);
+        e.copy_from(&yd);
+        e -= &out;
+        let mut ys = self.ys.rows_mut(0, rows);
+        if sim {
+            ys.gemm(1.0, &self.states_sim.rows(0, rows), &self.c_t, 0.0);
+            ys.gemm(1.0, &ud, &self.d_t, 1.0);
+            if !self.xs.iter().all(|x| x.is_finite()) {
+                self.xs.fill(f64::NAN);
+                self.diverged = true;
+            }
+        } else {
+            ys.fill(f64::NAN);
+        }
+        for i in 0..m {
+            let (ydi, ei, ysi) = (yd.column(i), e.column(i), ys.column(i));
+            let (mut sy, mut syy, mut sep, mut ses) = (0.0, 0.0, 0.0, 0.0);
+            for k in 0..rows {
+                let (yk, ek) = (ydi[k], ei[k]);
+                sy += yk;
+                syy += yk * yk;
+                sep += ek * ek;
+                let es = yk - ysi[k];
+                ses += if es.is_finite() { es * es } else { f64::INFINITY };
+            }
+            self.sy[i] += sy;
+            self.syy[i] += syy;
+            self.sep[i] += sep;
+            self.ses[i] += ses;
+        }
+        let ecols: Vec<&[f64]> = (0..m).map(|i| &self.e.as_slice()[i * ld..i * ld + rows]).collect();
+        let ucols: Vec<&[f64]> = (0..r).map(|j| &self.v.as_slice()[j * ld..j * ld + rows]).collect();
+        self.tests.push_columns(&ecols, &ucols, rows);
+        // The plot tail: samples n + k + 1 > expected − tail_len.
+        let first = if self.tail_len == 0 {
+            rows
+        } else {
+            (self.expected.saturating_sub(self.tail_len))
+                .saturating_sub(self.n)
+                .min(rows)
+        };
+        let (out, ys) = (self.out.rows(0, rows), self.ys.rows(0, rows));
+        for k in first..rows {
+            let pred: Vec<f64> = (0..m).map(|i| out[(k, i)] + mu[i]).collect();
+            let sim: Vec<f64> = (0..m)
+                .map(|i| {
+                    if ys[(k, i)].is_finite() {
+                        ys[(k, i)] + mu[i]
+                    } else {
+                        f64::NAN
+                    }
+                })
+                .collect();
+            let time = self.time + k as f64 * self.dt;
+            self.tail.push_back((time, y[k * m..(k + 1) * m].to_vec(), pred, sim));
             if self.tail.len() > self.tail_len {
                 self.tail.pop_front();
             }
         }
-        self.time += self.dt;
-        self.t += 1;
-        Ok(())
+        self.n += rows;
+        self.time += rows as f64 * self.dt;
+        self.t += rows;
     }
 
     /// Ends the current experiment (states restart from zero for the next).
@@ -194,6 +399,7 @@ impl Validator {
         self.t = 0;
         self.xp.fill(0.0);
         self.xs.fill(0.0);
+        self.diverged = false;
         self.tests.end_experiment();
     }
 
@@ -211,7 +417,9 @@ impl Validator {
                 })
                 .collect()
         };
-        let model_stable = washout_core::linalg::eigvals(&self.a)?.iter().all(|z| z.norm() < 1.0);
+        let model_stable = washout_core::linalg::eigvals(&self.a_matrix)?
+            .iter()
+            .all(|z| z.norm() < 1.0);
         Ok(Validation {
             samples: n,
             fit_prediction: fit(&self.sep),
@@ -244,30 +452,42 @@ pub struct ResidualTests {
 
 /// Streaming sums of the residual tests: Σ e_i(k) e_i(k − τ), Σ u_j(k)², and
 /// Σ u_j(k − τ) e_i(k) (τ = −L…L), lagged products taken within each experiment only.
-/// Allocates nothing per sample.
+/// Samples are gathered in columnar blocks of [`RESIDUAL_BLOCK`] (each with the L samples
+/// before it) whose lagged products are vectorized dot products (`crate::lagged`); allocates
+/// nothing per sample.
 #[derive(Debug, Clone)]
 pub struct ResidualSums {
     lags: usize,
+    m: usize,
+    r: usize,
     n: usize,
     see: Vec<Vec<f64>>,
     suu: Vec<f64>,
     sue: Vec<Vec<Vec<f64>>>,
-    // The last `lags` residuals and inputs of the experiment, newest first.
-    eh: History,
-    uh: History,
+    /// Columns e_1 … e_m, u_1 … u_r, each L history samples then the block's.
+    buf: Vec<f64>,
+    filled: usize,
+    /// Lagged products of one column pair (work space).
+    work: Vec<f64>,
 }
+
+/// Samples per block of [`ResidualSums`].
+pub const RESIDUAL_BLOCK: usize = 4096;
 
 impl ResidualSums {
     /// Sums for m residuals, r inputs and lags 1…`lags`.
     pub fn new(m: usize, r: usize, lags: usize) -> Self {
         ResidualSums {
             lags,
+            m,
+            r,
             n: 0,
             see: vec![vec![0.0; lags + 1]; m],
             suu: vec![0.0; r],
             sue: vec![vec![vec![0.0; 2 * lags + 1]; m]; r],
-            eh: History::new(m, lags),
-            uh: History::new(r, lags),
+            buf: vec![0.0; (m + r) * (lags + RESIDUAL_BLOCK)],
+            filled: 0,
+            work: vec![0.0; lags + 1],
         }
     }
 
@@ -279,47 +499,102 @@ impl ResidualSums {
     /// One sample: residual `e` (m) and input `u` (r), both detrended. Slices of other
     /// lengths are cut to (or read as zero beyond) the sizes given to [`new`](Self::new).
     pub fn push(&mut self, e: &[f64], u: &[f64]) {
-        let lags = self.lags;
-        self.n += 1;
+        let (h, stride) = (self.lags, self.lags + RESIDUAL_BLOCK);
         let at = |v: &[f64], i: usize| v.get(i).copied().unwrap_or(0.0);
-        for i in 0..self.see.len() {
-            let ei = at(e, i);
-            self.see[i][0] += ei * ei;
-            for (acc, past) in self.see[i][1..].iter_mut().zip(self.eh.recent(i)) {
-                *acc += past * ei;
+        for i in 0..self.m {
+            self.buf[i * stride + h + self.filled] = at(e, i);
+        }
+        for j in 0..self.r {
+            self.buf[(self.m + j) * stride + h + self.filled] = at(u, j);
+        }
+        self.filled += 1;
+        self.n += 1;
+        if self.filled == RESIDUAL_BLOCK {
+            self.flush();
+        }
+    }
+
+    /// Consecutive samples given as columns: `e[i]` the residual i and `u[j]` the input j of
+    /// `rows` samples (the counts given to [`new`](Self::new)).
+    pub(crate) fn push_columns(&mut self, e: &[&[f64]], u: &[&[f64]], rows: usize) {
+        let (h, stride) = (self.lags, self.lags + RESIDUAL_BLOCK);
+        let mut from = 0;
+        while from < rows {
+            let take = (RESIDUAL_BLOCK - self.filled).min(rows - from);
+            let at = h + self.filled;
+            for (c, col) in e.iter().chain(u).enumerate().take(self.m + self.r) {
+                self.buf[c * stride + at..c * stride + at + take].copy_from_slice(&col[from..from + take]);
+            }
+            self.filled += take;
+            self.n += take;
+            from += take;
+            if self.filled == RESIDUAL_BLOCK {
+                self.flush();
             }
         }
-        for j in 0..self.suu.len() {
-            let uj = at(u, j);
-            self.suu[j] += uj * uj;
-            for i in 0..self.see.len() {
-                let ei = at(e, i);
-                let row = &mut self.sue[j][i];
-                row[lags] += uj * ei;
-                // τ > 0: u(k − τ) with e(k); τ < 0: u(k) with e(k − |τ|).
-                for (acc, past_u) in row[lags + 1..].iter_mut().zip(self.uh.recent(j)) {
-                    *acc += past_u * ei;
+    }
+
+    /// Adds the block's lagged products; the last L samples become the next block's history.
+    fn flush(&mut self) {
+        let (h, stride, n, lags) = (self.lags, self.lags + RESIDUAL_BLOCK, self.filled, self.lags);
+        if n == 0 {
+            return;
+        }
+        let buf = &self.buf;
+        let col = |c: usize| &buf[c * stride..c * stride + h + n];
+        let new = |c: usize| &buf[c * stride + h..c * stride + h + n];
+        let work = &mut self.work;
+        let lagged = |work: &mut Vec<f64>, a: &[f64], b: &[f64]| {
+            work.iter_mut().for_each(|v| *v = 0.0);
+            crate::lagged::add_lagged(a, b, h, work);
+        };
+        for i in 0..self.m {
+            lagged(work, new(i), col(i));
+            for (s, w) in self.see[i].iter_mut().zip(work.iter()) {
+                *s += w;
+            }
+        }
+        for j in 0..self.r {
+            let uj = self.m + j;
+            self.suu[j] += new(uj).iter().map(|v| v * v).sum::<f64>();
+            for i in 0..self.m {
+                // τ ≥ 0: u(k − τ) with e(k), at lags + τ.
+                lagged(work, new(i), col(uj));
+                for (s, w) in self.sue[j][i][lags..].iter_mut().zip(work.iter()) {
+                    *s += w;
                 }
-                for (acc, past_e) in row[..lags].iter_mut().rev().zip(self.eh.recent(i)) {
-                    *acc += uj * past_e;
+                // τ < 0: u(k) with e(k − |τ|), at lags − |τ|.
+                lagged(work, new(uj), col(i));
+                for (s, w) in self.sue[j][i][..lags].iter_mut().rev().zip(work[1..].iter()) {
+                    *s += w;
                 }
             }
         }
-        if lags > 0 {
-            self.eh.push(e);
-            self.uh.push(u);
+        for c in 0..self.m + self.r {
+            self.buf.copy_within(c * stride + n..c * stride + n + h, c * stride);
         }
+        self.filled = 0;
     }
 
     /// Ends the current experiment: lagged products do not reach across it.
     pub fn end_experiment(&mut self) {
-        self.eh.clear();
-        self.uh.clear();
+        self.flush();
+        let stride = self.lags + RESIDUAL_BLOCK;
+        for c in 0..self.m + self.r {
+            self.buf[c * stride..c * stride + self.lags]
+                .iter_mut()
+                .for_each(|v| *v = 0.0);
+        }
     }
 
     /// The tests. A residual that is exactly zero has autocorrelations 0 (white). Needs
     /// N ≥ L + 2 samples.
     pub fn finish(&self) -> Result<ResidualTests> {
+        if self.filled > 0 {
+            let mut done = self.clone();
+            done.flush();
+            return done.finish();
+        }
         let n = self.n;
         if n <= self.lags + 1 {
             return Err(IdentError::TooShort {
@@ -444,7 +719,13 @@ pub fn validate_record(
     if tail_len > 0 {
         v.expect_samples(data.lengths()?.iter().sum());
     }
-    crate::record::feed(data, &mut v)?;
+    data.pass(&mut |ev| match ev {
+        crate::record::Event::Samples { y, u } => v.push_rows(y, u),
+        crate::record::Event::End => {
+            v.end_experiment();
+            Ok(())
+        }
+    })?;
     v.finish()
 }
 

@@ -223,6 +223,14 @@ fn ill_conditioned_record_stays_accurate() {
         kappa > 1e6 && kappa * kappa > 1e13,
         "the record is not ill-conditioned: regression condition {kappa:.2e}"
     );
+    // The Gram route (lagged products, Cholesky) was tried and rejected: its error bound
+    // kappa(R)^2 u g is far above the tolerance, so the factor comes from the square-root pass.
+    match &id.accumulation {
+        cov::Accumulation::SquareRoot { gram_bound: Some(b) } => {
+            assert!(*b > 1e3 * washout_ident::gram::GRAM_TOLERANCE, "Gram bound {b:.2e}")
+        }
+        other => panic!("the ill-conditioned record was accumulated by {other:?}"),
+    }
     let err = washout_core::linalg::pole_distance(&id.model.poles().unwrap(), &lp.plant_poles());
     eprintln!("regression condition {kappa:.2e}, pole error {err:.2e}");
     assert!(
@@ -234,6 +242,53 @@ fn ill_conditioned_record_stays_accurate() {
     // The input gain too: the first Markov parameter C B = b₁ in data units (1e6 / 1e-6).
     let cb = (id.model.c() * id.model.b())[(0, 0)];
     assert!((cb / 1e12 - lp.b[0]).abs() < 1e-6 * lp.b[0], "C B = {cb:.6e}");
+}
+
+/// (e) The Gram route and the square-root accumulation agree on a well-conditioned closed
+/// loop (several experiments with different offsets, long enough for several blocks of lagged
+/// products): the Gram matrices RᵀR, and the models identified from each factor (poles,
+/// canonical correlations, Markov parameters C B and C K); and the automatic choice takes the
+/// Gram route there.
+#[test]
+fn gram_route_and_square_root_agree_when_well_conditioned() {
+    let lp = Loop::new((0.9, 0.4), [0.5, -0.2], [1.0, 0.5], 0.3, 1.0, 0.5);
+    let data: Vec<IoData> = [(20000usize, 1u64, 3.0), (9000, 2, -40.0)]
+        .iter()
+        .map(|&(n, seed, off)| {
+            let (u, y) = lp.simulate(n, seed);
+            IoData::new(u.add_scalar(0.5 * off), y.add_scalar(off), 0.1).unwrap()
+        })
+        .collect();
+    let (p, f) = (12, 6);
+    let gram = washout_ident::gram::accumulate(&data, p, f).unwrap();
+    let g = gram.factor.clone().expect("a positive definite Gram matrix");
+    let s = cov::accumulate_square_root(&data, p, f).unwrap();
+    let (pg, ps) = (g.gram(), s.gram());
+    let rel = (&pg - &ps).norm() / ps.norm();
+    assert!(rel < 1e-12, "Gram matrices differ by {rel:.2e}");
+    eprintln!("kappa(R) {:.2e}, bound {:.2e}", gram.condition, gram.bound);
+    assert!(gram.bound <= washout_ident::gram::GRAM_TOLERANCE);
+    let auto = cov::accumulate_record(&data, p, f).unwrap();
+    assert!(
+        matches!(auto.accumulation, cov::Accumulation::Gram { .. }),
+        "{:?}",
+        auto.accumulation
+    );
+    for method in [Method::Ssarx, Method::Cva] {
+        let opts = fixed(method, 2, p, f);
+        let a = washout_ident::subspace::identify_cov(&g, 0.1, &opts).unwrap();
+        let b = washout_ident::subspace::identify_cov(&s, 0.1, &opts).unwrap();
+        let d = washout_core::linalg::pole_distance(&a.model.poles().unwrap(), &b.model.poles().unwrap());
+        assert!(d < 1e-9, "{method:?}: poles differ by {d:.2e}");
+        for (x, y) in a.canonical_correlations.iter().zip(&b.canonical_correlations) {
+            assert!((x - y).abs() < 1e-10, "{method:?}: canonical correlations {x} vs {y}");
+        }
+        let cb = |id: &washout_ident::subspace::Identified| (id.model.c() * id.model.b())[(0, 0)];
+        let ck = |id: &washout_ident::subspace::Identified| (id.model.c() * &id.k)[(0, 0)];
+        assert!((cb(&a) - cb(&b)).abs() < 1e-9 * cb(&b).abs(), "{method:?}: C B");
+        assert!((ck(&a) - ck(&b)).abs() < 1e-9 * ck(&b).abs(), "{method:?}: C K");
+        assert!(matches!(a.accumulation, cov::Accumulation::Gram { .. }));
+    }
 }
 
 /// (d) The automatic past: on loops with known Ã = A − KC the chosen p satisfies

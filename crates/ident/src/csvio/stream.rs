@@ -1,10 +1,7 @@
-//! The time-series CSV format of docs/formats.md, read as a stream.
-//!
-//! One header row of column names, one row per sample, `,` separated; columns are chosen by
-//! name; an optional `t` column holds time in seconds (its spacing gives the sampling time and
-//! must be uniform). Blank lines at the end are fine; anything else that is not a number is an
-//! error naming the row (1-based, the header is row 1) and the column.
+//! The line-by-line reader: one sample at a time, the standard library's float parser (the
+//! reference implementation of the format; [`super::CsvRecord`] is the fast one).
 
+use super::{cell_error, cell_text, time_error, uniform_step, Columns};
 use crate::data::IoData;
 use crate::error::{IdentError, Result};
 use nalgebra::DMatrix;
@@ -34,52 +31,22 @@ impl CsvStream {
     pub fn open(path: &Path, inputs: &[String], outputs: &[String]) -> Result<Self> {
         let file =
             std::fs::File::open(path).map_err(|e| IdentError::Csv(format!("{}: cannot open: {e}", path.display())))?;
-        // The header goes through the csv crate (quoted names); data rows are numbers and are
-        // split by hand, which is several times faster than a general CSV record reader.
         let mut reader = std::io::BufReader::with_capacity(1 << 20, file);
         let mut first = Vec::new();
         std::io::BufRead::read_until(&mut reader, b'\n', &mut first)
             .map_err(|e| IdentError::Csv(format!("{}: cannot read the header: {e}", path.display())))?;
-        let header = csv::ReaderBuilder::new()
-            .has_headers(true)
-            .trim(csv::Trim::All)
-            .from_reader(first.as_slice())
-            .headers()
-            .map_err(|e| IdentError::Csv(format!("{}: cannot read the header: {e}", path.display())))?
-            .clone();
-        if header.is_empty() || header.iter().all(|h| h.is_empty()) {
-            return Err(IdentError::Csv(format!(
-                "{}: the file is empty or has no header row",
-                path.display()
-            )));
-        }
-        let find = |name: &str| -> Result<usize> {
-            header.iter().position(|h| h == name).ok_or_else(|| {
-                IdentError::Csv(format!(
-                    "{}: no column `{name}` (columns: {})",
-                    path.display(),
-                    header.iter().collect::<Vec<_>>().join(", ")
-                ))
-            })
-        };
-        let inputs = inputs
-            .iter()
-            .map(|n| Ok((find(n)?, n.clone())))
-            .collect::<Result<Vec<_>>>()?;
-        let outputs = outputs
-            .iter()
-            .map(|n| Ok((find(n)?, n.clone())))
-            .collect::<Result<Vec<_>>>()?;
-        if outputs.is_empty() {
-            return Err(IdentError::Settings("at least one --output column is needed".into()));
-        }
-        let time = header.iter().position(|h| h == "t");
+        let Columns {
+            ncols,
+            outputs,
+            inputs,
+            time,
+        } = Columns::from_header(path, &first, inputs, outputs)?;
         Ok(CsvStream {
             path: path.to_path_buf(),
             reader,
             line: Vec::with_capacity(256),
             fields: Vec::with_capacity(16),
-            ncols: header.len(),
+            ncols,
             inputs,
             outputs,
             time,
@@ -140,23 +107,11 @@ impl CsvStream {
         let (line, fields) = (&self.line, &self.fields);
         let cell = |col: usize, name: &str| -> Result<f64> {
             let (a, b) = fields[col];
-            let raw = line[a..b].trim_ascii();
-            let raw = raw
-                .strip_prefix(b"\"")
-                .and_then(|r| r.strip_suffix(b"\""))
-                .unwrap_or(raw);
+            let raw = cell_text(&line[a..b]);
             let s = std::str::from_utf8(raw).unwrap_or("<not UTF-8>");
-            let v: f64 = s.parse().map_err(|_| {
-                IdentError::Csv(format!(
-                    "{}: row {row}, column `{name}`: `{s}` is not a number",
-                    path.display()
-                ))
-            })?;
+            let v: f64 = s.parse().map_err(|_| cell_error(path, row, name, raw, true))?;
             if !v.is_finite() {
-                return Err(IdentError::Csv(format!(
-                    "{}: row {row}, column `{name}`: `{s}` is not finite",
-                    path.display()
-                )));
+                return Err(cell_error(path, row, name, raw, false));
             }
             Ok(v)
         };
@@ -171,10 +126,7 @@ impl CsvStream {
             if let Some(tp) = self.t_prev {
                 let dt = t - tp;
                 if dt.is_nan() || dt <= 0.0 {
-                    return Err(IdentError::Csv(format!(
-                        "{}: row {row}: time `t` does not increase ({tp} then {t})",
-                        self.path.display()
-                    )));
+                    return Err(time_error(&self.path, row, tp, t));
                 }
                 self.dt_min = self.dt_min.min(dt);
                 self.dt_max = self.dt_max.max(dt);
@@ -193,19 +145,7 @@ impl CsvStream {
         let (Some(t0), Some(t1)) = (self.t_first, self.t_prev) else {
             return Ok(None);
         };
-        if self.samples < 2 {
-            return Ok(None);
-        }
-        let dt = (t1 - t0) / (self.samples - 1) as f64;
-        if self.dt_max - self.dt_min > 1e-6 * dt.max(1e-12) + 1e-9 {
-            return Err(IdentError::Csv(format!(
-                "{}: the `t` column is not uniformly spaced (steps from {} to {} s); resample or pass --dt",
-                self.path.display(),
-                self.dt_min,
-                self.dt_max
-            )));
-        }
-        Ok(Some(dt))
+        uniform_step(&self.path, t0, t1, self.samples, self.dt_min, self.dt_max)
     }
 
     /// Samples read so far.
