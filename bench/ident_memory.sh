@@ -10,13 +10,15 @@
 # Environment: N (samples, default 10000000), DIGITS (significant digits in the CSV, default 8),
 # DATA_DIR (default /tmp/washout-ident-memory; the CSV is kept there and reused if N, DIGITS
 # and the generator are unchanged), WASHOUT (binary; default $CARGO_TARGET_DIR/release/washout,
-# built if missing). Needs /usr/bin/time (Debian package `time`) and python3 with numpy, scipy.
+# built if missing), PYTHON (default python3). Needs /usr/bin/time (Debian package `time`) and a
+# python with numpy, scipy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 N=${N:-10000000}
 DIGITS=${DIGITS:-8}
 DATA_DIR=${DATA_DIR:-/tmp/washout-ident-memory}
+PYTHON=${PYTHON:-python3}
 TARGET=${CARGO_TARGET_DIR:-target}
 WASHOUT=${WASHOUT:-$TARGET/release/washout}
 
@@ -33,7 +35,7 @@ mkdir -p "$DATA_DIR"
 CSV=$DATA_DIR/closed_loop_$N.csv
 STAMP="$N $DIGITS $(sha256sum bench/ssarx_sim.py | cut -c1-16)"
 if [ ! -f "$CSV" ] || [ "$(cat "$CSV.stamp" 2>/dev/null)" != "$STAMP" ]; then
-    python3 bench/ssarx_sim.py --samples "$N" --seed 7 --digits "$DIGITS" --out "$CSV"
+    "$PYTHON" bench/ssarx_sim.py --samples "$N" --seed 7 --digits "$DIGITS" --out "$CSV"
     echo "$STAMP" > "$CSV.stamp"
 fi
 echo "data: $CSV, $(du -m "$CSV" | cut -f1) MB, $N samples"
@@ -49,7 +51,7 @@ user=$(sed -n 's/.*User time (seconds): *//p' "$LOG")
 echo "washout identify, N = $N, order 4, past 20, future 20:"
 echo "  peak RSS  $((rss_kb / 1024)) MiB ($rss_kb kB)"
 echo "  wall time $wall (user $user s)"
-python3 - "$MODEL" <<'EOF'
+"$PYTHON" - "$MODEL" <<'EOF'
 import json, sys
 import numpy as np
 sys.path.insert(0, "bench")

@@ -34,6 +34,12 @@
 //! one (another update). Finally the columns are scaled so that every channel has unit RMS
 //! (a column scaling keeps R triangular). The result has exactly the Gram matrix of the
 //! earlier covariance accumulator: centered per experiment, pooled RMS scaling.
+//!
+//! [`accumulate_record`] first takes the faster Gram route of [`crate::gram`] (the same R from
+//! lagged products and a Cholesky factorization, O(L·d²) per sample) and keeps it only when
+//! its error bound κ(R)²·u·g is at most [`crate::gram::GRAM_TOLERANCE`]; otherwise (the
+//! ill-conditioned closed-loop records above) it runs this square-root accumulation in a
+//! second pass. [`StackFactor::accumulation`] records which.
 
 use crate::error::{IdentError, Result};
 use crate::history::History;

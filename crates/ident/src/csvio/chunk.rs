@@ -38,7 +38,8 @@ const POW10: [f64; 23] = [
 ];
 
 /// The short decimals of most CSV files without the general parser: `[+-]digits[.digits]`
-/// with an optional exponent, whose value is w·10^q with w ≤ 2^53 and |q| ≤ 22. Then w and
+/// with an optional exponent and at most 15 significant digits, whose value is w·10^q with
+/// w < 10^15 < 2^53 and |q| ≤ 22. Then w and
 /// 10^|q| are exact doubles and one multiplication or division rounds correctly (Clinger
 /// 1990, "How to read floating point numbers accurately"): the double any correct parser
 /// gives. Returns the value and the bytes it took, or None for anything else (the caller then
@@ -60,7 +61,9 @@ fn short_decimal(s: &[u8]) -> Option<(f64, usize)> {
     let (mut w, mut digits, mut q, mut any) = (0u64, 0u32, 0i32, false);
     let mut digit = |d: u8, w: &mut u64| -> bool {
         if *w != 0 || d != 0 {
-            if digits == 19 {
+            // At most 15 significant digits (w < 10^15 < 2^53): longer numbers go to the
+            // general parser at once.
+            if digits == 15 {
                 return false;
             }
             *w = *w * 10 + u64::from(d);
@@ -113,9 +116,6 @@ fn short_decimal(s: &[u8]) -> Option<(f64, usize)> {
         }
         q = q.saturating_add(if eneg { -e } else { e });
         i = j;
-    }
-    if w > 1 << 53 {
-        return None;
     }
     let v = if w == 0 {
         0.0
@@ -412,7 +412,7 @@ mod tests {
                 answered += 1;
             }
         }
-        assert!(answered > 100_000, "{answered}");
+        assert!(answered > 80_000, "{answered}");
         for text in [
             "0.01",
             "-0",
@@ -421,7 +421,7 @@ mod tests {
             ".5",
             "+7",
             "100",
-            "9007199254740992",
+            "900719925474099",
             "1e22",
             "1e-22",
             "0e999",
@@ -432,6 +432,7 @@ mod tests {
         }
         for text in [
             "9007199254740993",
+            "1234567890123456",
             "1e23",
             "1e-23",
             "12345678901234567890",
