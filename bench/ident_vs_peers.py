@@ -38,6 +38,11 @@ The methods
   --order n -o MODEL.json --force`` plus the variant's flags (``WASHOUT_VARIANTS`` below). Its
   model JSON (``a``, ``b``, ``c``, ``d``, ``dt``) is scored by the same Python code. A flag the
   binary rejects (exit 2, a usage error) shows as ``n/a`` (flag unsupported) for that variant.
+  The rows ``cva``, ``cva+D``, ``moesp``, ``moesp+D`` are the open-loop subspace methods alone
+  (``--method cva|moesp --refine none`` with ``--no-feedthrough`` or ``--feedthrough``, the
+  binary's default horizons and automatic past), beside SIPPY's CVA and MOESP rows and
+  nfoursid (PO-MOESP with D); ``cva @20/20`` and ``moesp+D @20/20`` use the peers' horizons
+  p = f = 20. ``--variant NAME`` (repeatable) runs only those washout rows.
   Variants without ``--order`` let the binary choose the order; they fill the ``auto`` column,
   with the chosen order in brackets. When the binary has a ``compare`` subcommand, its
   ``simulation_fit`` for each washout model is read too and printed beside the Python number as
@@ -122,7 +127,16 @@ RECORDS = [
 WASHOUT_VARIANTS = [
     ("ssarx", [], True),
     ("ssarx+D", ["--feedthrough"], True),
-    ("cva", ["--method", "cva"], True),
+    # The open-loop subspace methods alone (no refinement), D = 0 like SIPPY's default rows
+    # and with D like nfoursid; "@20/20" at SIPPY's and nfoursid's horizons p = f = 20.
+    ("cva", ["--method", "cva", "--refine", "none", "--no-feedthrough"], True),
+    ("cva+D", ["--method", "cva", "--refine", "none", "--feedthrough"], True),
+    ("moesp", ["--method", "moesp", "--refine", "none", "--no-feedthrough"], True),
+    ("moesp+D", ["--method", "moesp", "--refine", "none", "--feedthrough"], True),
+    ("cva @20/20", ["--method", "cva", "--refine", "none", "--no-feedthrough", "--past", "20",
+                    "--future", "20"], True),
+    ("moesp+D @20/20", ["--method", "moesp", "--refine", "none", "--feedthrough", "--past",
+                        "20", "--future", "20"], True),
     ("subspace", ["--refine", "none"], True),
     ("prediction", ["--focus", "prediction"], True),
     ("simulation", ["--focus", "simulation"], True),
@@ -269,7 +283,11 @@ def run_washout(binary, est_csv, val_csv, order, flags, work, tag, compare):
                               "y", "--json"], capture_output=True, text=True)
         if cmp.returncode == 0:
             try:
-                result["compare_fit"] = float(json.loads(cmp.stdout)["simulation_fit"][0])
+                fit = json.loads(cmp.stdout)["simulation_fit"][0]
+                if fit is None:  # compare's word for an unstable model
+                    result["compare_unstable"] = True
+                else:
+                    result["compare_fit"] = float(fit)
             except (ValueError, KeyError, IndexError, TypeError) as exc:
                 result["compare_error"] = f"unreadable output: {exc}"
         else:
@@ -337,6 +355,8 @@ def evaluate_record(rec, args, binary, compare, work):
         est.to_csv(est_csv, index=False)
         val.to_csv(val_csv, index=False)
         for variant, flags, fixed in WASHOUT_VARIANTS:
+            if args.variant and variant not in args.variant:
+                continue
             name = f"washout {variant}"
             rows[name] = {}
             for key in (orders if fixed else ["auto"]):
@@ -492,7 +512,9 @@ def targets(report):
         else:
             b = {"status": "pass" if dflt["fit"] >= ba["fit"] - DEFAULT_MARGIN else "FAIL",
                  "fit": dflt["fit"], "order": dflt["order"], "best_peer_any": ba["fit"]}
-        summary[name] = {"a_simulation_vs_best_peer": per_order, "b_default_within_5": b}
+        summary[name] = {"a_simulation_vs_best_peer": per_order, "b_default_within_5": b,
+                         "not_run": TARGET_SIMULATION not in rep["rows"],
+                         "default_not_run": TARGET_DEFAULT not in rep["rows"]}
     return summary
 
 
@@ -500,7 +522,9 @@ def print_targets(summary):
     print("\n== targets")
     for name, s in summary.items():
         per = s["a_simulation_vs_best_peer"]
-        if all(v["status"] == "n/a" for v in per.values()):
+        if s.get("not_run"):
+            a_text = "not run (--variant)"
+        elif all(v["status"] == "n/a" for v in per.values()):
             a_text = "n/a (washout --focus simulation unsupported)"
         else:
             parts = []
@@ -512,7 +536,9 @@ def print_targets(summary):
             passed = sum(v["status"] == "pass" for v in per.values())
             a_text = f"{passed}/{len(per)} orders: " + "; ".join(parts)
         b = s["b_default_within_5"]
-        if "fit" in b:
+        if s.get("default_not_run"):
+            b_text = "not run (--variant)"
+        elif "fit" in b:
             b_text = (f"{b['status']}: {b['fit']:.1f} % at order {b['order']} vs best peer "
                       f"{b['best_peer_any']:.1f} % (needs >= {b['best_peer_any'] - 5:.1f})")
         else:
@@ -565,6 +591,9 @@ def main():
     parser.add_argument("--sippy-f", type=int, default=20, help="SIPPY future horizon SS_f")
     parser.add_argument("--sippy-p", type=int, default=20, help="SIPPY past horizon SS_p "
                                                               "(PARSIM-K)")
+    parser.add_argument("--variant", action="append",
+                        choices=[v for v, _, _ in WASHOUT_VARIANTS],
+                        help="only this washout variant (repeatable; default all)")
     parser.add_argument("--json", metavar="OUT", help="write all numbers to this JSON file")
     args = parser.parse_args()
 

@@ -26,6 +26,8 @@ pub enum MethodArg {
     Ssarx,
     /// Canonical variate analysis: open-loop N4SID-family comparator, biased under feedback.
     Cva,
+    /// PO-MOESP (Verhaegen 1994): open-loop N4SID-family comparator, biased under feedback.
+    Moesp,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -164,6 +166,7 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
             method: match args.method {
                 MethodArg::Ssarx => Method::Ssarx,
                 MethodArg::Cva => Method::Cva,
+                MethodArg::Moesp => Method::Moesp,
             },
             order: args.order,
             past: args.past,
@@ -239,6 +242,7 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
     let method = match id.method {
         Method::Ssarx => "SSARX (closed-loop)",
         Method::Cva => "CVA (open-loop)",
+        Method::Moesp => "PO-MOESP (open-loop)",
     };
     let _ = writeln!(
         o,

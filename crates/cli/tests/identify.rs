@@ -11,6 +11,11 @@ fn bin() -> Command {
 /// A closed loop: 2nd-order plant in innovation form (poles 0.75 ± 0.371i) under u = −0.4 y + r,
 /// with a deterministic pseudo-random excitation and noise (an LCG: no test dependency).
 fn closed_loop_csv(dir: &Path, n: usize, offset: f64) -> PathBuf {
+    plant_csv(dir, "data.csv", n, offset, 0.4)
+}
+
+/// The plant of [`closed_loop_csv`] under u = −gain·y + r (gain 0: open loop), in `dir/name`.
+fn plant_csv(dir: &Path, name: &str, n: usize, offset: f64, gain: f64) -> PathBuf {
     let mut state: u64 = 12345;
     let mut rnd = || {
         // Sum of 4 uniforms, centered and scaled to unit variance: close enough to Gaussian.
@@ -28,11 +33,11 @@ fn closed_loop_csv(dir: &Path, n: usize, offset: f64) -> PathBuf {
     for k in 0..n {
         let e = 0.5 * rnd();
         let y = x[0] + 0.5 * x[1] + e;
-        let u = -0.4 * y + rnd();
+        let u = -gain * y + rnd();
         x = [1.5 * x[0] - 0.7 * x[1] + u + 0.8 * e, x[0] + 0.3 * e];
         text.push_str(&format!("{},{u},{}\n", k as f64 * 0.02, y + offset));
     }
-    let p = dir.join("data.csv");
+    let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
     p
 }
@@ -143,6 +148,65 @@ fn identifies_a_closed_loop_and_writes_model_report_plot() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("CVA"));
+}
+
+/// `--method moesp` and `--method cva` on open-loop data recover the plant poles
+/// 0.75 ± 0.371i (the subspace estimates alone, `--refine none`); a future horizon too short
+/// for the shift invariance is a usage error.
+#[test]
+fn open_loop_methods_recover_the_plant() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = plant_csv(dir.path(), "open.csv", 4000, 3.0, 0.0);
+    let truth = [
+        washout_core::C64::new(0.75, 0.37081),
+        washout_core::C64::new(0.75, -0.37081),
+    ];
+    for (method, name) in [("moesp", "PO-MOESP (open-loop)"), ("cva", "CVA (open-loop)")] {
+        let model = dir.path().join(format!("{method}.json"));
+        let (code, out, err) = run(&[
+            "identify",
+            data.to_str().unwrap(),
+            "--input",
+            "u",
+            "--output",
+            "theta",
+            "--method",
+            method,
+            "--order",
+            "2",
+            "--refine",
+            "none",
+            "--no-feedthrough",
+            "-o",
+            model.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{err}");
+        assert!(out.contains(&format!("method: {name}")), "{out}");
+        let mf = ModelFile::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
+        let poles = mf.system.poles().unwrap();
+        let d = washout_core::linalg::pole_distance(&poles, &truth);
+        assert!(d < 0.03, "{method}: poles {poles:?}");
+    }
+    let (code, _, err) = run(&[
+        "identify",
+        data.to_str().unwrap(),
+        "--input",
+        "u",
+        "--output",
+        "theta",
+        "--method",
+        "moesp",
+        "--order",
+        "1",
+        "--past",
+        "5",
+        "--future",
+        "1",
+        "-o",
+        dir.path().join("short.json").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.starts_with("error: ") && err.contains("future horizon"), "{err}");
 }
 
 #[test]

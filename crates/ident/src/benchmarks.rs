@@ -261,9 +261,11 @@ pub fn verhaegen(past: usize, future: usize) -> Result<Case> {
 /// Σ_r = 0.04 I so that u is dominated by the feedback of the noise, N = 2000.
 ///
 /// With a static controller the closed loop has no states of its own, so the n leading
-/// canonical variates of the past remain a basis of the plant state and the open-loop CVA's
-/// A is still consistent: its pole bias here is a finite-sample effect (it vanishes with 10×
-/// the data), unlike cases 1 and 3 where the controller is dynamic.
+/// canonical variates of the past remain a basis of the plant state (a regression of their
+/// shift in innovation form, SSARX's step 5, stays consistent). The open-loop CVA takes A
+/// from the observability matrix of y_f projected along u_f, which carries the future noise
+/// through the feedback: its pole bias here is asymptotic like in cases 1 and 3 (mean |bias|
+/// 0.17 at N = 2000 and at 10× the data, 50 runs of `examples/montecarlo`).
 pub fn mimo(past: usize, future: usize) -> Result<Case> {
     let rot =
         |r: f64, th: f64| DMatrix::from_row_slice(2, 2, &[r * th.cos(), -r * th.sin(), r * th.sin(), r * th.cos()]);

@@ -10,9 +10,9 @@
 //!   stacked covariance, which is never formed), per-experiment detrending, scaling to unit RMS;
 //! * [`qrupdate`] — the blocked Householder update [R; rows] → R behind it;
 //! * [`arx`] — high-order ARX by (ridge-regularized) least squares, by QR from the factor;
-//! * [`subspace`] — SSARX (Jansson 2003, paper Section IV.A steps 1–4) and an open-loop CVA
-//!   (N4SID family) comparator, order selection from the canonical correlations, the
-//!   automatic past from ρ(A − KC)^p;
+//! * [`subspace`] — SSARX (Jansson 2003, paper Section IV.A steps 1–4) and the open-loop CVA
+//!   and PO-MOESP (N4SID family) comparators, order selection from the canonical
+//!   correlations, the automatic past from ρ(A − KC)^p;
 //! * [`benchmarks`] — the closed-loop identification benchmarks (Verhaegen's example, MIMO under
 //!   static output feedback, a plant under a washout controller) and their Monte Carlo;
 //! * [`record`] — [`Record`], a data source that can be passed over more than once (in memory

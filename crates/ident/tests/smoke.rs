@@ -71,3 +71,4 @@ fn ssarx_recovers_a_closed_loop_plant_and_its_order() {
 /// Held-out validation (`washout_ident::compare`), in this binary: tests/compare/mod.rs.
 mod compare;
 mod measured;
+mod open_loop;
