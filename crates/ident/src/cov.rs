@@ -275,6 +275,22 @@ impl std::fmt::Debug for Updater {
     }
 }
 
+/// The pooled RMS of every channel about its experiments' means (`sumsq`: the centred sums of
+/// squares over `samples` samples), refused as constant when it is below 1e-12 of the largest
+/// operating point (nothing left to identify from it but rounding).
+pub(crate) fn channel_scales(sumsq: &[f64], samples: usize, means: &[Vec<f64>], names: &[String]) -> Result<Vec<f64>> {
+    let mut scale = Vec::with_capacity(sumsq.len());
+    for (c, &ss) in sumsq.iter().enumerate() {
+        let rms = (ss.max(0.0) / samples as f64).sqrt();
+        let typical = means.iter().map(|m| m[c].abs()).fold(0.0, f64::max);
+        if rms.is_nan() || rms <= 1e-12 * typical.max(f64::MIN_POSITIVE) {
+            return Err(IdentError::Constant(names[c].clone()));
+        }
+        scale.push(rms);
+    }
+    Ok(scale)
+}
+
 /// One-pass accumulator of [`StackFactor`]; push samples, end experiments, finish.
 #[derive(Debug)]
 pub struct Accumulator {
@@ -509,15 +525,7 @@ impl Accumulator {
                 why: "no data".into(),
             });
         }
-        let mut scale = Vec::with_capacity(self.d);
-        for c in 0..self.d {
-            let rms = (self.sumsq[c].max(0.0) / self.samples as f64).sqrt();
-            let typical = self.means.iter().map(|m| m[c].abs()).fold(0.0, f64::max);
-            if rms.is_nan() || rms <= 1e-12 * typical.max(f64::MIN_POSITIVE) {
-                return Err(IdentError::Constant(self.names[c].clone()));
-            }
-            scale.push(rms);
-        }
+        let scale = channel_scales(&self.sumsq, self.samples, &self.means, &self.names)?;
         let (d, q) = (self.d, self.l * self.d);
         let mut factor = self.total;
         for j in 0..q {

@@ -494,13 +494,6 @@ fn score_orders(
         cands.push((candidate, id, scored));
     }
     if opts.refine {
-        // Stable subspace models by held-out cost, then the unstable ones (they can still be
-        // refined: they are stabilized first).
-        let mut ranked: Vec<usize> = (0..cands.len()).collect();
-        ranked.sort_by(|&a, &b| {
-            let cost = |i: usize| cands[i].0.subspace.as_ref().map_or(f64::INFINITY, |e| e.cost);
-            cost(a).total_cmp(&cost(b))
-        });
         let ro = RefineOptions {
             feedthrough: sub.feedthrough,
             lags: 0,
@@ -517,14 +510,13 @@ fn score_orders(
         };
         let cut = total > CANDIDATE_SAMPLES;
         let part: &dyn Record = if cut { &tail } else { head };
-        for &i in &ranked {
-            let start = &cands[i].1;
+        for (cand, start, scored) in cands.iter_mut() {
             let means = (!cut).then_some(start.means.as_slice());
             match pem::refine(&start.model, Some(&start.k), part, means, &ro) {
                 Ok(rf) if !matches!(rf.status, Status::Kept(_)) => {
-                    cands[i].0.refined = judge.evaluate(&rf.model, Some(&rf.k), focus)?;
-                    if cands[i].0.refined.is_some() {
-                        cands[i].2 = Scored {
+                    cand.refined = judge.evaluate(&rf.model, Some(&rf.k), focus)?;
+                    if cand.refined.is_some() {
+                        *scored = Scored {
                             model: rf.model,
                             k: rf.k,
                         };

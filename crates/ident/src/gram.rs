@@ -441,15 +441,7 @@ impl GramAccumulator {
                 why: "no data".into(),
             });
         }
-        let mut scale = Vec::with_capacity(self.d);
-        for c in 0..self.d {
-            let rms = (self.sumsq[c].max(0.0) / self.samples as f64).sqrt();
-            let typical = self.means.iter().map(|m| m[c].abs()).fold(0.0, f64::max);
-            if rms.is_nan() || rms <= 1e-12 * typical.max(f64::MIN_POSITIVE) {
-                return Err(IdentError::Constant(self.names[c].clone()));
-            }
-            scale.push(rms);
-        }
+        let scale = crate::cov::channel_scales(&self.sumsq, self.samples, &self.means, &self.names)?;
         let (d, q) = (self.d, self.l * self.d);
         let phi = DMatrix::from_fn(q, q, |i, j| self.gram[(i, j)] / (scale[i % d] * scale[j % d]));
         let growth = self.cancel * q as f64;

@@ -376,11 +376,28 @@ impl<'a> Evaluator<'a> {
     /// The evaluation, or None when the model is unstable in the focus' sense (A − KC or
     /// A), where the error is not defined.
     pub fn evaluate(&self, model: &StateSpace, k: Option<&DMatrix<f64>>, focus: Focus) -> Result<Option<Evaluation>> {
+        match self.prepare(model, k, focus)? {
+            Some((_, _, c)) => Ok(Some(Evaluation {
+                fit: fits(&c),
+                cost: c.total,
+                samples: c.samples,
+            })),
+            None => Ok(None),
+        }
+    }
+
+    /// The model in the record's inner units (K zeroed in the simulation focus), its
+    /// least-squares initial states and its cost; None when unstable in the focus' sense.
+    fn prepare(
+        &self,
+        model: &StateSpace,
+        k: Option<&DMatrix<f64>>,
+        focus: Focus,
+    ) -> Result<Option<Prepared>> {
         check_channels(model, self.data)?;
-        let (n, m) = (model.nstates(), model.noutputs());
         let kk = match (focus, k) {
             (Focus::Prediction, Some(k)) => k.clone(),
-            _ => DMatrix::zeros(n, m),
+            _ => DMatrix::zeros(model.nstates(), model.noutputs()),
         };
         let inner = self.units.to_inner(model, &kk);
         if !stable(&inner, focus) {
@@ -392,16 +409,10 @@ impl<'a> Evaluator<'a> {
             units: &self.units,
             passes: &mut passes,
         };
-        let (_, c) = run.with_x0(&inner, self.ex)?;
-        Ok(Some(Evaluation {
-            fit: fits(&c),
-            cost: c.total,
-            samples: c.samples,
-        }))
+        let (x0, c) = run.with_x0(&inner, self.ex)?;
+        Ok(Some((inner, x0, c)))
     }
-}
 
-impl Evaluator<'_> {
     /// The paired comparison of model `a` against model `b` on the record (each with its
     /// own least-squares initial states): the mean difference of their squared errors per
     /// sample and its standard error, which, unlike the two costs' own spreads, cancels the
@@ -414,29 +425,19 @@ impl Evaluator<'_> {
     ) -> Result<Option<Paired>> {
         let mut prepared = Vec::new();
         for (model, k) in [a, b] {
-            check_channels(model, self.data)?;
-            let kk = match (focus, k) {
-                (Focus::Prediction, Some(k)) => k.clone(),
-                _ => DMatrix::zeros(model.nstates(), model.noutputs()),
-            };
-            let inner = self.units.to_inner(model, &kk);
-            if !stable(&inner, focus) {
-                return Ok(None);
+            match self.prepare(model, k, focus)? {
+                Some((inner, x0, _)) => prepared.push((inner, x0)),
+                None => return Ok(None),
             }
-            let mut passes = 0;
-            let mut run = Run {
-                data: self.data,
-                units: &self.units,
-                passes: &mut passes,
-            };
-            let (x0, _) = run.with_x0(&inner, self.ex)?;
-            prepared.push((inner, x0));
         }
         let (ia, xa) = &prepared[0];
         let (ib, xb) = &prepared[1];
         pass::paired(self.data, &self.units, (ia, xa), (ib, xb)).map(Some)
     }
 }
+
+/// A model in a record's inner units, its initial states per experiment and its cost.
+type Prepared = (Inner, Vec<Vec<f64>>, Cost);
 
 /// The model's output and input counts against the data's.
 fn check_channels(model: &StateSpace, data: &dyn Record) -> Result<()> {
