@@ -388,12 +388,7 @@ impl<'a> Evaluator<'a> {
 
     /// The model in the record's inner units (K zeroed in the simulation focus), its
     /// least-squares initial states and its cost; None when unstable in the focus' sense.
-    fn prepare(
-        &self,
-        model: &StateSpace,
-        k: Option<&DMatrix<f64>>,
-        focus: Focus,
-    ) -> Result<Option<Prepared>> {
+    fn prepare(&self, model: &StateSpace, k: Option<&DMatrix<f64>>, focus: Focus) -> Result<Option<Prepared>> {
         check_channels(model, self.data)?;
         let kk = match (focus, k) {
             (Focus::Prediction, Some(k)) => k.clone(),
