@@ -3,8 +3,9 @@
 //! Reads the files once (one experiment each, `files::read_experiments`: a CSV record whose
 //! passes replay the parsed samples, memory bounded whatever the length), then
 //! `washout_ident::estimate`: the SSARX estimate, the order and feedthrough chosen on held-out
-//! data unless given, and the prediction-error refinement (`--focus`, `--refine`); then one
-//! validation pass over the estimation data, and `--validate` files through the report of
+//! data unless given, and the prediction-error refinement (`--focus`, `--refine`); then the
+//! validation on the estimation data (`Estimate::validation`: no further pass when the final
+//! model is one the feedback check validated), and `--validate` files through the report of
 //! `washout compare`. Without `--past` the past horizon is chosen so that ρ(A − KC)^p < 0.02
 //! (`washout_ident::subspace::identify_auto_past`). Writes the model JSON (with `k` and
 //! `noise_cov`), a text report and a plot of measured vs predicted output.
@@ -20,7 +21,7 @@ use washout_ident::csvio::CsvRecord;
 use washout_ident::estimate::{self, Estimate, EstimateOptions, Feedthrough};
 use washout_ident::pem::{Focus, Status};
 use washout_ident::subspace::{Method, Options};
-use washout_ident::validate::{self, Validation};
+use washout_ident::validate::Validation;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum MethodArg {
@@ -200,7 +201,9 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
     let est = estimate::estimate(&record, dt, &opts).map_err(ident)?;
     let (model, k, noise) = est.model();
     // Validation pass on the estimation data (the report's residual tests and plot).
-    let v = validate::validate_record(model, k, est.subspace.means.clone(), &record, args.lags, 500).map_err(ident)?;
+    let v = est
+        .validation(&record, args.lags, estimate::REPORT_TAIL)
+        .map_err(ident)?;
     let mut out = ModelFile::new(model.clone());
     out.k = Some(k.clone());
     out.noise_cov = Some(noise.clone());
@@ -349,6 +352,9 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
                         if *st == Status::IterationLimit { "; iteration limit reached" } else { "" }
                     );
                 }
+            }
+            if !est.choice.start.is_empty() {
+                let _ = writeln!(o, "refinement start: {}", est.choice.start);
             }
             if let Some(w) = &r.feedback_warning {
                 let _ = writeln!(o, "warning: {w}");

@@ -28,14 +28,15 @@
 //!    estimated when every model without it is significantly worse; on closed-loop data whose
 //!    input responds within the sample it is kept at 0 whatever the scores (a plant's direct
 //!    term cannot be told from the controller's).
-//! 6. **Refinement** ([`crate::pem`]) of the full-record subspace model in the focus, from
-//!    several starts in the simulation focus (its cost has local minima).
+//! 6. **Refinement** ([`crate::pem`]) of the full-record subspace model in the focus. In the
+//!    simulation focus (whose cost has local minima) from the best of several starts, each
+//!    refined on the estimation part and scored on the held-out part.
 
 use crate::error::{IdentError, Result};
 use crate::pem::{self, Evaluation, Evaluator, Focus, Paired, RefineOptions, Refined, Status};
 use crate::record::{Record, Segment};
 use crate::subspace::{self, Identified, Options};
-use crate::validate::{validate_record, Feedback};
+use crate::validate::{validate_record, Feedback, Validation};
 use nalgebra::DMatrix;
 use washout_core::StateSpace;
 
@@ -126,7 +127,13 @@ pub struct Choice {
     pub candidates: Vec<Candidate>,
     pub order: String,
     pub feedthrough: String,
+    /// The start of the refinement in the simulation focus, and why (empty: the subspace
+    /// model, the only start).
+    pub start: String,
 }
+
+/// A model the feedback check validated: model, gain, channel means, validation.
+type Checked = (StateSpace, DMatrix<f64>, Vec<Vec<f64>>, Validation);
 
 /// The result: the subspace model of the chosen order and feedthrough on the whole record,
 /// its refinement, and the choices.
@@ -138,6 +145,8 @@ pub struct Estimate {
     pub refined: Option<Refined>,
     pub choice: Choice,
     pub feedthrough: bool,
+    /// The validations the feedback check made, for [`Estimate::validation`].
+    checked: Vec<Checked>,
 }
 
 impl Estimate {
@@ -148,6 +157,26 @@ impl Estimate {
             Some(r) if !matches!(r.status, Status::Kept(_)) => (&r.model, &r.k, &r.noise_cov),
             _ => (&self.subspace.model, &self.subspace.k, &self.subspace.noise_cov),
         }
+    }
+
+    /// The validation of the final model on `data` (the record it was estimated on) with
+    /// `lags` residual lags and the last `tail` samples kept. When the final model is one the
+    /// feedback check already validated (the unrefined D-free or D = 0 model of the given
+    /// order), with [`FEEDBACK_LAGS`] lags and [`REPORT_TAIL`] samples, that validation is
+    /// returned and the record is not read again.
+    pub fn validation(&self, data: &dyn Record, lags: usize, tail: usize) -> Result<Validation> {
+        let (model, k, _) = self.model();
+        let means = &self.subspace.means;
+        if lags == FEEDBACK_LAGS && tail == REPORT_TAIL {
+            if let Some((.., v)) = self
+                .checked
+                .iter()
+                .find(|(m, kk, mu, _)| m == model && kk == k && mu == means)
+            {
+                return Ok(v.clone());
+            }
+        }
+        validate_record(model, k, means.clone(), data, lags, tail)
     }
 }
 
@@ -169,6 +198,7 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
         candidates: Vec::new(),
         order: String::new(),
         feedthrough: String::new(),
+        start: String::new(),
     };
     let auto_order = opts.subspace.order.is_none();
     let mut feed = match opts.feedthrough {
@@ -177,7 +207,9 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
         Feedthrough::Auto => None,
     };
     // Feedback: the input correlated with past one-step residuals of a subspace model with
-    // D free (whose residuals carry no direct-term misfit).
+    // D free (whose residuals carry no direct-term misfit). Without a given feedthrough the
+    // D = 0 model's residuals are needed too (its within-sample response): the two
+    // validation passes are independent and run side by side.
     let free = subspace::identify_record(
         data,
         dt,
@@ -186,8 +218,19 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
             ..opts.subspace.clone()
         },
     )?;
-    let (cross, band) = cross_correlations(data, &free, FEEDBACK_LAGS)?;
-    let feedback = Feedback::from_cross(&cross, band);
+    let zero = match feed {
+        None => Some(subspace::identify_record(
+            data,
+            dt,
+            &Options {
+                feedthrough: false,
+                ..opts.subspace.clone()
+            },
+        )?),
+        Some(_) => None,
+    };
+    let (free_val, zero_val) = validate_side_by_side(data, &free, zero.as_ref())?;
+    let feedback = Feedback::from_cross(&free_val.tests.cross_corr, free_val.tests.band);
     let closed_loop = free.model.ninputs() == 0 || feedback.seen();
     let focus = match opts.focus {
         Some(f) => {
@@ -217,17 +260,8 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
             Focus::Simulation
         }
     };
-    if feed.is_none() {
-        // The within-sample response, from the D = 0 model.
-        let zero = subspace::identify_record(
-            data,
-            dt,
-            &Options {
-                feedthrough: false,
-                ..opts.subspace.clone()
-            },
-        )?;
-        if let Some(why) = ambiguous_direct_term(data, &feedback, &zero)? {
+    if let (None, Some(zero_val)) = (feed, &zero_val) {
+        if let Some(why) = ambiguous_direct_term(&feedback, zero_val) {
             choice.feedthrough = why;
             feed = Some(false);
         }
@@ -421,16 +455,23 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
             ..RefineOptions::new(focus)
         };
         let cov = full_cov.with_past(sub.past)?;
-        Some(refine_from_starts(&cov, dt, &final_opts, &sub, data, &ro)?)
+        let (r, start) = refine_from_starts(&cov, dt, &final_opts, &sub, data, &ro, opts.holdout)?;
+        choice.start = start;
+        Some(r)
     } else {
         None
     };
+    let mut checked = vec![(free.model, free.k, free.means, free_val)];
+    if let (Some(z), Some(v)) = (zero, zero_val) {
+        checked.push((z.model, z.k, z.means, v));
+    }
     Ok(Estimate {
         focus,
         subspace: sub,
         refined,
         choice,
         feedthrough,
+        checked,
     })
 }
 
@@ -510,10 +551,12 @@ fn score_orders(
         };
         let cut = total > CANDIDATE_SAMPLES;
         let part: &dyn Record = if cut { &tail } else { head };
-        for (cand, start, scored) in cands.iter_mut() {
+        // Two threads, the candidates alternating between them (their costs grow with the
+        // order).
+        let refine_one = |(cand, start, scored): &mut (Candidate, Identified, Scored)| -> Result<()> {
             let means = (!cut).then_some(start.means.as_slice());
-            match pem::refine(&start.model, Some(&start.k), part, means, &ro) {
-                Ok(rf) if !matches!(rf.status, Status::Kept(_)) => {
+            if let Ok(rf) = pem::refine(&start.model, Some(&start.k), part, means, &ro) {
+                if !matches!(rf.status, Status::Kept(_)) {
                     cand.refined = judge.evaluate(&rf.model, Some(&rf.k), focus)?;
                     if cand.refined.is_some() {
                         *scored = Scored {
@@ -522,23 +565,36 @@ fn score_orders(
                         };
                     }
                 }
-                _ => {}
             }
-        }
+            Ok(())
+        };
+        let (mut even, mut odd): (Vec<_>, Vec<_>) = cands.iter_mut().enumerate().partition(|(i, _)| i % 2 == 0);
+        std::thread::scope(|s| -> Result<()> {
+            let other = s.spawn(|| odd.iter_mut().try_for_each(|(_, c)| refine_one(c)));
+            even.iter_mut().try_for_each(|(_, c)| refine_one(c))?;
+            other
+                .join()
+                .map_err(|_| IdentError::Internal("a refinement thread stopped".into()))?
+        })?;
     }
     Ok(cands.into_iter().map(|c| (c.0, c.2)).collect())
 }
 
-/// The refinement of the best of several starting models of the same order on `data`: in
-/// the simulation focus the output-error cost has local minima, so several starts are refined
-/// and the lowest cost on `data` wins: the SSARX model, the CVA model, the SSARX model of half
-/// the past (all from the same factor), and the balanced truncation ([`washout_core::reduce`])
-/// of the SSARX model of twice the order (the dominant Hankel directions of a richer model:
-/// on the robot arm record at order 4 it finds the two resonances that the same-order starts
-/// miss). In the prediction focus the SSARX model alone. The result reports
-/// the fit before refinement of `primary` (the model the user's options give); it is
-/// `primary`'s own refinement ([`Status::Kept`] included) when no other start does better.
-/// An error is `primary`'s; the other starts are skipped when they fail.
+/// The refinement on `data` of the best of several starting models of the same order. In
+/// the prediction focus the SSARX model `primary` alone. In the simulation focus the
+/// output-error cost has local minima, so the starts are the SSARX model, the CVA and the
+/// PO-MOESP models, the SSARX model of half the past (all from the same factor), and the
+/// balanced truncation ([`washout_core::reduce`]) of the SSARX model of twice the order (the
+/// dominant Hankel directions of a richer model: on the robot arm record at order 4 it finds
+/// the two resonances that the same-order starts miss). Each is refined on the estimation
+/// part of `data` (the split of the automatic choices, `holdout`) and scored by its
+/// simulation error on the held-out part; the best is refined on the whole of `data`.
+/// Choosing by the held-out error and not by the cost on `data` matters: on the exchanger
+/// record at order 3 (with D) the start of lowest cost on the estimation data validated 1.5
+/// points worse than the SSARX start. Returns the refinement and the choice in words (empty in
+/// the prediction focus). An error is `primary`'s; the other starts are skipped when they
+/// fail. The starts are scored on two threads; the result does not depend on how they are
+/// shared.
 fn refine_from_starts(
     cov: &crate::cov::StackFactor,
     dt: f64,
@@ -546,29 +602,37 @@ fn refine_from_starts(
     primary: &Identified,
     data: &dyn Record,
     ro: &RefineOptions,
-) -> Result<Refined> {
+    holdout: f64,
+) -> Result<(Refined, String)> {
     let means = Some(primary.means.as_slice());
-    let first = pem::refine(&primary.model, Some(&primary.k), data, means, ro)?;
-    let mut others: Vec<(StateSpace, DMatrix<f64>)> = Vec::new();
+    let mut others: Vec<(String, StateSpace, DMatrix<f64>)> = Vec::new();
+    let own = method_name(primary.method);
     if ro.focus == Focus::Simulation {
         let n = primary.order;
         let fixed = Options {
             order: Some(n),
             ..sub.clone()
         };
-        let cva = Options {
-            method: subspace::Method::Cva,
-            ..fixed.clone()
-        };
-        let mut push = |r: Result<Identified>| {
+        let mut push = |name: String, r: Result<Identified>| {
             if let Ok(id) = r {
-                others.push((id.model, id.k));
+                others.push((name, id.model, id.k));
             }
         };
-        push(subspace::identify_cov(cov, dt, &cva));
+        for method in [subspace::Method::Ssarx, subspace::Method::Cva, subspace::Method::Moesp] {
+            if method != primary.method {
+                let o = Options {
+                    method,
+                    ..fixed.clone()
+                };
+                push(method_name(method).into(), subspace::identify_cov(cov, dt, &o));
+            }
+        }
         let half = (cov.past / 2).max(cov.future.saturating_sub(1)).max(1);
         if half < cov.past {
-            push(cov.with_past(half).and_then(|c| subspace::identify_cov(&c, dt, &fixed)));
+            push(
+                format!("{own} (half the past)"),
+                cov.with_past(half).and_then(|c| subspace::identify_cov(&c, dt, &fixed)),
+            );
         }
         let most = (cov.future * cov.m).min(cov.past * cov.d());
         let richer = (2 * n).min(most);
@@ -586,24 +650,79 @@ fn refine_from_starts(
                 .and_then(|id| washout_core::reduce::balanced_truncation(&id.model, n).ok());
             if let Some(t) = truncated {
                 let k = DMatrix::zeros(n, t.model.noutputs());
-                others.push((t.model, k));
+                others.push((format!("balanced truncation ({own} of twice the order)"), t.model, k));
             }
         }
     }
-    let improved = |r: &Refined| !matches!(r.status, Status::Kept(_));
-    let best = others
+    let whole = |m: &StateSpace, k: &DMatrix<f64>| pem::refine(m, Some(k), data, means, ro);
+    if others.is_empty() {
+        return Ok((whole(&primary.model, &primary.k)?, String::new()));
+    }
+    let mut starts: Vec<(String, StateSpace, DMatrix<f64>)> =
+        vec![(own.into(), primary.model.clone(), primary.k.clone())];
+    starts.extend(others);
+    // Each start refined on the estimation part of `data` and scored on its held-out part
+    // (two threads); the best one is refined on the whole of `data`.
+    let lens = data.lengths()?;
+    let total: usize = lens.iter().sum();
+    let (head, tail, words) = split(&lens, total, holdout);
+    let head = Segment {
+        record: data,
+        from: head.0,
+        to: head.1,
+    };
+    let tail = Segment {
+        record: data,
+        from: tail.0,
+        to: tail.1,
+    };
+    let judge = Evaluator::new(&tail)?;
+    let score = |(_, m, k): &(String, StateSpace, DMatrix<f64>)| -> Option<f64> {
+        let scored = match pem::refine(m, Some(k), &head, None, ro) {
+            Ok(r) if !matches!(r.status, Status::Kept(_)) => judge.evaluate(&r.model, Some(&r.k), Focus::Simulation),
+            _ => judge.evaluate(m, Some(k), Focus::Simulation),
+        };
+        scored.ok().flatten().map(|e| e.cost)
+    };
+    let scores: Vec<Option<f64>> = std::thread::scope(|s| -> Result<Vec<Option<f64>>> {
+        let (mine, theirs) = starts.split_at(starts.len() / 2);
+        let other = s.spawn(move || theirs.iter().map(score).collect::<Vec<_>>());
+        let mut all: Vec<Option<f64>> = mine.iter().map(score).collect();
+        all.extend(
+            other
+                .join()
+                .map_err(|_| IdentError::Internal("a refinement thread stopped".into()))?,
+        );
+        Ok(all)
+    })?;
+    let cost = |i: usize| scores[i].unwrap_or(f64::INFINITY);
+    let best = (0..starts.len())
+        .filter(|&i| scores[i].is_some())
+        .min_by(|&a, &b| cost(a).total_cmp(&cost(b)))
+        .unwrap_or(0);
+    let list: Vec<String> = starts
         .iter()
-        .filter_map(|(m, k)| pem::refine(m, Some(k), data, means, ro).ok())
-        .filter(improved)
-        .min_by(|a, b| a.cost_after.total_cmp(&b.cost_after));
-    Ok(match best {
-        Some(mut b) if !improved(&first) || b.cost_after < first.cost_after => {
-            b.fit_before = first.fit_before;
-            b.cost_before = first.cost_before;
-            b
-        }
-        _ => first,
-    })
+        .zip(&scores)
+        .map(|((name, ..), s)| format!("{name} {}", s.map_or("unstable".into(), |v| format!("{v:.4e}"))))
+        .collect();
+    let words = format!(
+        "{}: the smallest held-out simulation error after refinement on the estimation part ({words}; {})",
+        starts[best].0,
+        list.join(", ")
+    );
+    let (_, m, k) = &starts[best];
+    let chosen = whole(m, k);
+    if best == 0 {
+        return Ok((chosen?, words));
+    }
+    // The other starts may fail; the primary's failure is the error to report.
+    match chosen {
+        Ok(r) => Ok((r, words)),
+        Err(_) => Ok((
+            whole(&primary.model, &primary.k)?,
+            format!("{words}; its refinement failed, so the {own} start"),
+        )),
+    }
 }
 
 /// The factor of the estimation part `head` and the past horizon: the given one, or (without
@@ -751,32 +870,54 @@ fn split(lens: &[usize], total: usize, frac: f64) -> ((usize, usize), (usize, us
 /// Closed-loop data whose input responds within the sample: the direct term is ambiguous.
 /// `feedback`: the input u(k) against past residuals e(k − τ), τ ≥ 1, of the model with D
 /// free; the within-sample response: u(k) correlated with e(k) of the D = 0 model `zero`.
-fn ambiguous_direct_term(data: &dyn Record, feedback: &Feedback, zero: &Identified) -> Result<Option<String>> {
-    if zero.model.ninputs() == 0 {
-        return Ok(None);
-    }
-    let (r0, band) = cross_correlations(data, zero, FEEDBACK_LAGS)?;
-    let lag0 = r0
+fn ambiguous_direct_term(feedback: &Feedback, zero: &Validation) -> Option<String> {
+    let (cross, band) = (&zero.tests.cross_corr, zero.tests.band);
+    // No inputs: nothing to correlate.
+    cross.iter().flatten().next()?;
+    let lag0 = cross
         .iter()
         .flatten()
         .map(|r| r[FEEDBACK_LAGS].abs())
         .fold(0.0f64, f64::max);
-    if feedback.seen() && lag0 > band {
-        Ok(Some(format!(
-            "D = 0 kept: the data look closed-loop (the input is correlated with past residuals at {} of {} lags) and the input responds within the sample (|r(u, e)| = {lag0:.3} > {band:.4} at lag 0): a direct term of the plant cannot be told from one of the controller (--feedthrough forces it)",
-            feedback.outside, feedback.tested
-        )))
-    } else {
-        Ok(None)
+    (feedback.seen() && lag0 > band).then(|| format!(
+        "D = 0 kept: the data look closed-loop (the input is correlated with past residuals at {} of {} lags) and the input responds within the sample (|r(u, e)| = {lag0:.3} > {band:.4} at lag 0): a direct term of the plant cannot be told from one of the controller (--feedthrough forces it)",
+        feedback.outside, feedback.tested
+    ))
+}
+
+/// The validations (on the whole record, [`FEEDBACK_LAGS`] lags, the last [`REPORT_TAIL`]
+/// samples kept) of the D-free model and, when given, of the D = 0 one, on two threads.
+fn validate_side_by_side(
+    data: &dyn Record,
+    free: &Identified,
+    zero: Option<&Identified>,
+) -> Result<(Validation, Option<Validation>)> {
+    let run = |id: &Identified| validate_record(&id.model, &id.k, id.means.clone(), data, FEEDBACK_LAGS, REPORT_TAIL);
+    std::thread::scope(|s| {
+        let other = zero.map(|z| s.spawn(move || run(z)));
+        let free_val = run(free)?;
+        let zero_val = match other {
+            Some(h) => Some(
+                h.join()
+                    .map_err(|_| IdentError::Internal("a validation thread stopped".into()))??,
+            ),
+            None => None,
+        };
+        Ok((free_val, zero_val))
+    })
+}
+
+/// The name of a subspace method in reports.
+fn method_name(method: subspace::Method) -> &'static str {
+    match method {
+        subspace::Method::Ssarx => "SSARX",
+        subspace::Method::Cva => "CVA",
+        subspace::Method::Moesp => "PO-MOESP",
     }
 }
 
-/// Lags of the feedback check.
-const FEEDBACK_LAGS: usize = 25;
+/// Samples at the end of the record a validation keeps for the plot of `washout identify`.
+pub const REPORT_TAIL: usize = 500;
 
-/// The input–residual cross-correlations of a model's one-step residuals (the layout of
-/// [`crate::validate::ResidualTests::cross_corr`]) and their 99 % band.
-fn cross_correlations(data: &dyn Record, id: &Identified, lags: usize) -> Result<(Vec<Vec<Vec<f64>>>, f64)> {
-    let val = validate_record(&id.model, &id.k, id.means.clone(), data, lags, 0)?;
-    Ok((val.tests.cross_corr, val.tests.band))
-}
+/// Lags of the feedback check.
+pub const FEEDBACK_LAGS: usize = 25;

@@ -230,3 +230,50 @@ fn automatic_focus_is_prediction_under_feedback_and_simulation_without() {
         );
     }
 }
+
+/// The validation `washout identify` reports is the final model's own, whether the estimate
+/// hands back one the feedback check already made (unrefined D = 0 or D-free model) or
+/// validates anew (refined model): fits, residual tests and plot tail equal a fresh pass.
+#[test]
+fn the_reported_validation_is_the_final_models_own() {
+    use washout_ident::estimate::{estimate, EstimateOptions, Feedthrough, FEEDBACK_LAGS, REPORT_TAIL};
+    use washout_ident::validate::validate_record;
+    let case = benchmarks::mimo(20, 10).unwrap();
+    let (u, y) = case.simulate(&mut normal_stream(7_000)).unwrap();
+    let data = vec![washout_ident::IoData::new(u, y, case.dt).unwrap()];
+    for (feedthrough, refine) in [
+        (Feedthrough::Auto, false),
+        (Feedthrough::Estimate, false),
+        (Feedthrough::Zero, true),
+    ] {
+        let opts = EstimateOptions {
+            subspace: washout_ident::subspace::Options {
+                order: Some(case.order),
+                past: Some(case.past),
+                future: Some(case.future),
+                ..Default::default()
+            },
+            feedthrough,
+            refine,
+            ..Default::default()
+        };
+        let est = estimate(&data, case.dt, &opts).unwrap();
+        let (model, k, _) = est.model();
+        let fresh = validate_record(model, k, est.subspace.means.clone(), &data, FEEDBACK_LAGS, REPORT_TAIL).unwrap();
+        let given = est.validation(&data, FEEDBACK_LAGS, REPORT_TAIL).unwrap();
+        let case_name = format!("{feedthrough:?}, refine {refine}");
+        assert_eq!(given.fit_prediction, fresh.fit_prediction, "{case_name}");
+        assert_eq!(given.fit_simulation, fresh.fit_simulation, "{case_name}");
+        assert_eq!(given.tests, fresh.tests, "{case_name}");
+        assert_eq!(given.tail.len(), REPORT_TAIL, "{case_name}");
+        assert_eq!(
+            given.tail.iter().map(|s| s.2.clone()).collect::<Vec<_>>(),
+            fresh.tail.iter().map(|s| s.2.clone()).collect::<Vec<_>>(),
+            "{case_name}"
+        );
+        // Other lags: always a new pass, still the final model's.
+        let other = est.validation(&data, 10, 0).unwrap();
+        let fresh10 = validate_record(model, k, est.subspace.means.clone(), &data, 10, 0).unwrap();
+        assert_eq!(other.tests, fresh10.tests, "{case_name}");
+    }
+}

@@ -3,10 +3,11 @@
 //! chunk boundaries and the order of the errors are settled by the caller
 //! ([`super::record`]), which gets the chunks back in file order.
 //!
-//! Per line: blank lines are skipped; the fields are split at `,` (the header's count is
-//! checked before any cell is parsed); then the selected cells in the order outputs, inputs,
-//! `t`, each trimmed and unquoted ([`super::cell_text`]) and parsed by `fast_float2`; the
-//! time column must increase. The first fault stops the chunk: only the first one in file
+//! Per line, first the fast path ([`fast_row`]): the cells parsed in one forward scan where
+//! they start. A line it does not take goes the careful way: blank lines are skipped; the
+//! fields are split at `,` (the header's count is checked before any cell is parsed); then
+//! the selected cells in the order outputs, inputs, `t`, each trimmed and unquoted
+//! ([`super::cell_text`]) and parsed by `fast_float2`. The time column must increase. The first fault stops the chunk: only the first one in file
 //! order is reported.
 
 use super::cell_text;
@@ -31,148 +32,46 @@ impl Layout {
     }
 }
 
-/// 10^0 … 10^22, the powers of ten that are exact doubles.
-const POW10: [f64; 23] = [
-    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20,
-    1e21, 1e22,
-];
-
-/// The short decimals of most CSV files without the general parser: `[+-]digits[.digits]`
-/// with an optional exponent and at most 15 significant digits, whose value is w·10^q with
-/// w < 10^15 < 2^53 and |q| ≤ 22. Then w and
-/// 10^|q| are exact doubles and one multiplication or division rounds correctly (Clinger
-/// 1990, "How to read floating point numbers accurately"): the double any correct parser
-/// gives. Returns the value and the bytes it took, or None for anything else (the caller then
-/// uses `fast_float2`).
-#[inline]
-fn short_decimal(s: &[u8]) -> Option<(f64, usize)> {
-    let mut i = 0;
-    let neg = match s.first() {
-        Some(b'-') => {
-            i = 1;
-            true
-        }
-        Some(b'+') => {
-            i = 1;
-            false
-        }
-        _ => false,
-    };
-    let (mut w, mut digits, mut q, mut any) = (0u64, 0u32, 0i32, false);
-    let mut digit = |d: u8, w: &mut u64| -> bool {
-        if *w != 0 || d != 0 {
-            // At most 15 significant digits (w < 10^15 < 2^53): longer numbers go to the
-            // general parser at once.
-            if digits == 15 {
-                return false;
-            }
-            *w = *w * 10 + u64::from(d);
-            digits += 1;
-        }
-        true
-    };
-    while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
-        if !digit(c - b'0', &mut w) {
-            return None;
-        }
-        any = true;
-        i += 1;
+/// Skips the blanks of a cell (ASCII white space except the newline).
+#[inline(always)]
+fn skip_blanks(bytes: &[u8], mut p: usize) -> usize {
+    while let Some(b' ' | b'\t' | b'\r' | b'\x0c') = bytes.get(p) {
+        p += 1;
     }
-    if s.get(i) == Some(&b'.') {
-        i += 1;
-        while let Some(&c) = s.get(i).filter(|c| c.is_ascii_digit()) {
-            if !digit(c - b'0', &mut w) {
-                return None;
-            }
-            any = true;
-            q -= 1;
-            i += 1;
-        }
-    }
-    if !any {
-        return None;
-    }
-    if matches!(s.get(i), Some(b'e' | b'E')) {
-        let mut j = i + 1;
-        let eneg = match s.get(j) {
-            Some(b'-') => {
-                j += 1;
-                true
-            }
-            Some(b'+') => {
-                j += 1;
-                false
-            }
-            _ => false,
-        };
-        let (mut e, mut seen) = (0i32, false);
-        while let Some(&c) = s.get(j).filter(|c| c.is_ascii_digit()) {
-            e = e.saturating_mul(10).saturating_add(i32::from(c - b'0'));
-            seen = true;
-            j += 1;
-        }
-        if !seen {
-            return None;
-        }
-        q = q.saturating_add(if eneg { -e } else { e });
-        i = j;
-    }
-    let v = if w == 0 {
-        0.0
-    } else if (0..=22).contains(&q) {
-        w as f64 * POW10[q as usize]
-    } else if (-22..0).contains(&q) {
-        w as f64 / POW10[(-q) as usize]
-    } else {
-        return None;
-    };
-    Some((if neg { -v } else { v }, i))
+    p
 }
 
-/// The fast path of a line: every needed cell a finite number, at most surrounded by ASCII
-/// white space (no quotes), and exactly `ncols` fields. Each number is parsed where its cell
-/// starts (`parse_partial` says where it ends), so the cells need no separate scan for
-/// commas; unneeded cells are skipped with `memchr`. Returns false for any other line, which
-/// the careful path then reads (and, if it is wrong, reports exactly as the line reader).
+/// The fast path of the line that starts at `pos`: every needed cell a finite number, at
+/// most surrounded by blanks (no quotes), and exactly `ncols` fields. Each number is parsed
+/// where its cell starts (`fast_float2::parse_partial` says where it ends), so neither the
+/// line nor its cells need a separate scan; unneeded cells are skipped with `memchr`. Returns
+/// the start of the next line, or None for any other line, which the careful path then reads
+/// (and, if it is wrong, reports exactly as the line reader).
 #[inline]
-fn fast_line(text: &[u8], need: &[bool], values: &mut [f64]) -> bool {
+fn fast_row(bytes: &[u8], pos: usize, need: &[bool], values: &mut [f64]) -> Option<usize> {
     let ncols = need.len();
-    let mut pos = 0;
+    let mut p = pos;
     for (col, &needed) in need.iter().enumerate() {
-        let last = col + 1 == ncols;
         if needed {
-            while pos < text.len() && text[pos].is_ascii_whitespace() {
-                pos += 1;
-            }
-            let cell = &text[pos..];
-            let Some((v, len)) = short_decimal(cell).or_else(|| fast_float2::parse_partial::<f64, _>(cell).ok()) else {
-                return false;
-            };
+            p = skip_blanks(bytes, p);
+            let (v, len) = fast_float2::parse_partial::<f64, _>(&bytes[p..]).ok()?;
             if len == 0 || !v.is_finite() {
-                return false;
+                return None;
             }
             values[col] = v;
-            pos += len;
-            while pos < text.len() && text[pos].is_ascii_whitespace() {
-                pos += 1;
-            }
-            if last {
-                return pos == text.len();
-            }
-            if text.get(pos) != Some(&b',') {
-                return false;
-            }
-            pos += 1;
-        } else if last {
-            return memchr::memchr(b',', &text[pos..]).is_none();
+            p = skip_blanks(bytes, p + len);
         } else {
-            match memchr::memchr(b',', &text[pos..]) {
-                Some(i) => pos += i + 1,
-                None => return false,
-            }
+            p = memchr::memchr2(b',', b'\n', &bytes[p..]).map_or(bytes.len(), |i| p + i);
+        }
+        let last = col + 1 == ncols;
+        match bytes.get(p) {
+            Some(b',') if !last => p += 1,
+            Some(b'\n') if last => return Some(p + 1),
+            None if last => return Some(p),
+            _ => return None,
         }
     }
-    true
+    None
 }
 
 /// What is wrong at a line.
@@ -246,15 +145,9 @@ pub(crate) fn parse(bytes: &[u8], lay: &Layout) -> Parsed {
     let mut pos = 0;
     let mut line = 0usize;
     while pos < bytes.len() {
-        let end = memchr::memchr(b'\n', &bytes[pos..]).map_or(bytes.len(), |i| pos + i);
-        let text = &bytes[pos..end];
-        pos = end + 1;
         let this = line;
         line += 1;
-        if text.iter().all(u8::is_ascii_whitespace) {
-            continue;
-        }
-        if fast_line(text, &need, &mut values) {
+        if let Some(next) = fast_row(bytes, pos, &need, &mut values) {
             let t = lay.time.map(|tc| values[tc]);
             let step_ok = match (t, &mut steps) {
                 (None, _) => true,
@@ -283,9 +176,16 @@ pub(crate) fn parse(bytes: &[u8], lay: &Layout) -> Parsed {
                 out.y.extend(lay.cols[..m].iter().map(|&c| values[c]));
                 out.u.extend(lay.cols[m..].iter().map(|&c| values[c]));
                 out.rows += 1;
+                pos = next;
                 continue;
             }
             // A time that does not increase: the careful path reports it.
+        }
+        let end = memchr::memchr(b'\n', &bytes[pos..]).map_or(bytes.len(), |i| pos + i);
+        let text = &bytes[pos..end];
+        pos = end + 1;
+        if text.iter().all(u8::is_ascii_whitespace) {
+            continue;
         }
         fields.clear();
         let mut start = 0;
@@ -384,71 +284,6 @@ mod tests {
             m: 1,
             time: Some(0),
         }
-    }
-
-    /// The short-decimal path gives std's double wherever it answers, and answers for the
-    /// usual spellings of short numbers.
-    #[test]
-    fn short_decimals_round_like_std() {
-        let mut s: u64 = 99;
-        let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            s >> 11
-        };
-        let mut answered = 0;
-        for k in 0..200_000 {
-            let digits = 1 + next() % 18;
-            let w = next() % 10u64.pow(digits as u32);
-            let text = match k % 4 {
-                0 => format!("{w}"),
-                1 => format!("{}.{:0width$}", w / 1000, w % 1000, width = 3),
-                2 => format!("-{w}e{}", next() % 50),
-                _ => format!("{w}E-{}", next() % 50),
-            };
-            let want: f64 = text.parse().unwrap();
-            if let Some((v, len)) = short_decimal(text.as_bytes()) {
-                assert_eq!(len, text.len(), "{text}");
-                assert_eq!(v.to_bits(), want.to_bits(), "{text}");
-                answered += 1;
-            }
-        }
-        assert!(answered > 80_000, "{answered}");
-        for text in [
-            "0.01",
-            "-0",
-            "-0.0",
-            "1.e5",
-            ".5",
-            "+7",
-            "100",
-            "900719925474099",
-            "1e22",
-            "1e-22",
-            "0e999",
-        ] {
-            let want: f64 = text.parse().unwrap();
-            let (v, len) = short_decimal(text.as_bytes()).unwrap_or_else(|| panic!("{text}"));
-            assert_eq!((v.to_bits(), len), (want.to_bits(), text.len()), "{text}");
-        }
-        for text in [
-            "9007199254740993",
-            "1234567890123456",
-            "1e23",
-            "1e-23",
-            "12345678901234567890",
-            ".",
-            "+",
-            "e5",
-            "1e",
-            "1e+",
-            "inf",
-            "nan",
-            "",
-        ] {
-            assert!(short_decimal(text.as_bytes()).is_none(), "{text}");
-        }
-        assert_eq!(short_decimal(b"1.5.3"), Some((1.5, 3)));
-        assert_eq!(short_decimal(b"2,3"), Some((2.0, 1)));
     }
 
     #[test]

@@ -19,9 +19,9 @@
 //!
 //! The header goes through the `csv` crate (quoted names); data rows are numbers and are split
 //! by hand, which is several times faster than a general CSV record reader. Numbers are
-//! parsed by `fast-float2` in [`CsvRecord`] (the Eisel–Lemire algorithm, Lemire 2021, "Number
-//! parsing at a gigabyte per second", on the bytes without UTF-8 validation); both readers
-//! accept the same syntax (tested).
+//! parsed by `fast-float2` in [`CsvRecord`] where their cells start (the Eisel–Lemire algorithm,
+//! Lemire 2021, "Number parsing at a gigabyte per second", on the bytes without UTF-8
+//! validation); both readers accept the same syntax and give the same doubles (tested).
 
 pub mod chunk;
 pub mod record;
