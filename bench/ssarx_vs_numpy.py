@@ -11,9 +11,10 @@ side by side in one run, with wall clock and the median of --repeats runs each:
              --refine none -o MODEL.json --force` — the whole command: process start, CSV
              parse (once, in parallel chunks), the subspace estimate (refinement is on by
              default; `--refine none` keeps the estimate the numpy reference computes), and
-             what the command does besides (the feedthrough check and the validation report,
-             passes over the parsed samples; the report and an SVG plot written beside the
-             model);
+             what the command does besides (the feedback and feedthrough check: two
+             validation passes over the parsed samples, side by side on two threads, one of
+             which the report reuses when its model is the final one; the report and an SVG
+             plot written beside the model);
 * numpy    ssarx_reference.ssarx on the arrays in memory (estimator only), and separately the
            time numpy needs to load the same CSV (pandas.read_csv if installed, else
            np.loadtxt), so two ratios are printed: estimator only (favours numpy: our time
@@ -277,7 +278,7 @@ def main():
               f"{(r['load'] + r['numpy']) / r['ours']:>7.1f} {fmt(r['nf']):>9} {nf_ratio:>7} "
               f"{r['dpole']:>10.1e} {r['dmarkov']:>9.1e}  {r['nf_note']}")
     print("ratios = other / ours. ours = the whole `washout identify --refine none` command (parses the")
-    print("CSV once; the feedthrough check and validation report are passes over the parsed samples;")
+    print("CSV once; the feedback/feedthrough check is two validation passes over the parsed samples, side by side, reused by the report;")
     print("also writes the report and plot);")
     print("numpy est = the reference estimator on in-memory arrays; np csv+est adds the CSV load;")
     print("nfoursid = PO-MOESP on an in-memory DataFrame (estimator only).")
