@@ -270,19 +270,8 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
     let auto_past = opts.subspace.past.is_none();
     let mut past = opts.subspace.past;
     if auto_order || feed.is_none() || auto_past {
-        let total: usize = lens.iter().sum();
-        let (head, tail, words) = split(&lens, total, opts.holdout);
+        let (head_rec, tail_rec, words) = split_record(data, &lens, opts.holdout);
         choice.holdout = words;
-        let head_rec = Segment {
-            record: data,
-            from: head.0,
-            to: head.1,
-        };
-        let tail_rec = Segment {
-            record: data,
-            from: tail.0,
-            to: tail.1,
-        };
         let judge = Evaluator::new(&tail_rec)?;
         let feeds: Vec<bool> = match feed {
             Some(f) => vec![f],
@@ -663,19 +652,7 @@ fn refine_from_starts(
     starts.extend(others);
     // Each start refined on the estimation part of `data` and scored on its held-out part
     // (two threads); the best one is refined on the whole of `data`.
-    let lens = data.lengths()?;
-    let total: usize = lens.iter().sum();
-    let (head, tail, words) = split(&lens, total, holdout);
-    let head = Segment {
-        record: data,
-        from: head.0,
-        to: head.1,
-    };
-    let tail = Segment {
-        record: data,
-        from: tail.0,
-        to: tail.1,
-    };
+    let (head, tail, words) = split_record(data, &data.lengths()?, holdout);
     let judge = Evaluator::new(&tail)?;
     let score = |(_, m, k): &(String, StateSpace, DMatrix<f64>)| -> Option<f64> {
         let scored = match pem::refine(m, Some(k), &head, None, ro) {
@@ -865,6 +842,13 @@ fn split(lens: &[usize], total: usize, frac: f64) -> ((usize, usize), (usize, us
             ),
         )
     }
+}
+
+/// The estimation and held-out parts of `data` ([`split`]) and the split in words.
+fn split_record<'a>(data: &'a dyn Record, lens: &[usize], holdout: f64) -> (Segment<'a>, Segment<'a>, String) {
+    let (head, tail, words) = split(lens, lens.iter().sum(), holdout);
+    let part = |(from, to): (usize, usize)| Segment { record: data, from, to };
+    (part(head), part(tail), words)
 }
 
 /// Closed-loop data whose input responds within the sample: the direct term is ambiguous.

@@ -212,12 +212,7 @@ fn automatic_focus_is_prediction_under_feedback_and_simulation_without() {
         let (u, y) = case.simulate(&mut normal_stream(41_000)).unwrap();
         let data = washout_ident::IoData::new(u, y, case.dt).unwrap();
         let opts = EstimateOptions {
-            subspace: washout_ident::subspace::Options {
-                order: Some(case.order),
-                past: Some(case.past),
-                future: Some(case.future),
-                ..Default::default()
-            },
+            subspace: fixed_structure(case),
             feedthrough: washout_ident::estimate::Feedthrough::Zero,
             refine: false,
             ..Default::default()
@@ -247,12 +242,7 @@ fn the_reported_validation_is_the_final_models_own() {
         (Feedthrough::Zero, true),
     ] {
         let opts = EstimateOptions {
-            subspace: washout_ident::subspace::Options {
-                order: Some(case.order),
-                past: Some(case.past),
-                future: Some(case.future),
-                ..Default::default()
-            },
+            subspace: fixed_structure(&case),
             feedthrough,
             refine,
             ..Default::default()
@@ -275,5 +265,15 @@ fn the_reported_validation_is_the_final_models_own() {
         let other = est.validation(&data, 10, 0).unwrap();
         let fresh10 = validate_record(model, k, est.subspace.means.clone(), &data, 10, 0).unwrap();
         assert_eq!(other.tests, fresh10.tests, "{case_name}");
+    }
+}
+
+/// A benchmark case's own order and horizons.
+fn fixed_structure(case: &benchmarks::Case) -> washout_ident::subspace::Options {
+    washout_ident::subspace::Options {
+        order: Some(case.order),
+        past: Some(case.past),
+        future: Some(case.future),
+        ..Default::default()
     }
 }
