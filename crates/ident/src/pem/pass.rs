@@ -581,18 +581,13 @@ pub(crate) fn jacobian(
                     rec.error(&x, &us, &ys, &mut s[n + r..]);
                     for o in 0..m {
                         // −(C ψ + H s) over the directions.
-                        row.fill(0.0);
-                        for b in 0..n {
-                            let cb = cv[o * n + b];
-                            if cb != 0.0 {
-                                axpy(&mut row, cb, &psi[b * p..(b + 1) * p]);
-                            }
-                        }
-                        for (c, &sc) in s.iter().enumerate() {
-                            if sc != 0.0 {
-                                axpy(&mut row, sc, &h[(o * q + c) * p..(o * q + c + 1) * p]);
-                            }
-                        }
+                        combine(
+                            &mut row,
+                            cv[o * n..(o + 1) * n].iter().enumerate().map(|(b, &cb)| (cb, b * p)),
+                            &psi,
+                            s.iter().enumerate().map(|(c, &sc)| (sc, (o * q + c) * p)),
+                            &h,
+                        );
                         for j in 0..ne {
                             block[(filled, j)] = 0.0;
                         }
@@ -615,19 +610,13 @@ pub(crate) fn jacobian(
                     }
                     // ψ ← Ã ψ + G s, Ψx ← Ã Ψx, x ← Ã x + B̃ u + K y.
                     for a in 0..n {
-                        let out = &mut psin[a * p..(a + 1) * p];
-                        out.fill(0.0);
-                        for b in 0..n {
-                            let ab = atv[a * n + b];
-                            if ab != 0.0 {
-                                axpy(out, ab, &psi[b * p..(b + 1) * p]);
-                            }
-                        }
-                        for (c, &sc) in s.iter().enumerate() {
-                            if sc != 0.0 {
-                                axpy(out, sc, &g[(a * q + c) * p..(a * q + c + 1) * p]);
-                            }
-                        }
+                        combine(
+                            &mut psin[a * p..(a + 1) * p],
+                            atv[a * n..(a + 1) * n].iter().enumerate().map(|(b, &ab)| (ab, b * p)),
+                            &psi,
+                            s.iter().enumerate().map(|(c, &sc)| (sc, (a * q + c) * p)),
+                            &g,
+                        );
                         if x0_alive {
                             for j in 0..n {
                                 let mut v = 0.0;
@@ -676,10 +665,61 @@ pub(crate) fn jacobian(
     Ok(rf)
 }
 
+/// out = Σ_j a_j x_j + Σ_k b_k y_k over the terms whose coefficient is not zero, in that
+/// order, where x_j = `xs[at_j..at_j + out.len()]` and y_k = `ys[at_k..…]`: the sums of
+/// repeated axpy from zero, element by element in the same order (so bitwise the same), with
+/// eight (then four, then one) elements at a time kept in registers instead of reloading
+/// `out` for every term.
 #[inline(always)]
-fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
-    for (yi, xi) in y.iter_mut().zip(x) {
-        // Not mul_add: without the FMA target feature it is a library call.
-        *yi += a * xi;
+fn combine(
+    out: &mut [f64],
+    xterms: impl Iterator<Item = (f64, usize)> + Clone,
+    xs: &[f64],
+    yterms: impl Iterator<Item = (f64, usize)> + Clone,
+    ys: &[f64],
+) {
+    let len = out.len();
+    let mut i = 0;
+    while i + 8 <= len {
+        combine_chunk::<8>(&mut out[i..i + 8], i, xterms.clone(), xs, yterms.clone(), ys);
+        i += 8;
     }
+    while i + 4 <= len {
+        combine_chunk::<4>(&mut out[i..i + 4], i, xterms.clone(), xs, yterms.clone(), ys);
+        i += 4;
+    }
+    while i < len {
+        combine_chunk::<1>(&mut out[i..i + 1], i, xterms.clone(), xs, yterms.clone(), ys);
+        i += 1;
+    }
+}
+
+/// W elements of [`combine`] from offset `i`.
+#[inline(always)]
+fn combine_chunk<const W: usize>(
+    out: &mut [f64],
+    i: usize,
+    xterms: impl Iterator<Item = (f64, usize)>,
+    xs: &[f64],
+    yterms: impl Iterator<Item = (f64, usize)>,
+    ys: &[f64],
+) {
+    let mut acc = [0.0f64; W];
+    for (a, at) in xterms {
+        if a != 0.0 {
+            let x = &xs[at + i..at + i + W];
+            for k in 0..W {
+                acc[k] += a * x[k];
+            }
+        }
+    }
+    for (b, at) in yterms {
+        if b != 0.0 {
+            let y = &ys[at + i..at + i + W];
+            for k in 0..W {
+                acc[k] += b * y[k];
+            }
+        }
+    }
+    out.copy_from_slice(&acc);
 }
