@@ -51,21 +51,20 @@ fn run(args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// `washout identify DATA --input u --output theta -o MODEL` with `extra` flags.
+fn identify(data: &Path, model: &Path, extra: &[&str]) -> (i32, String, String) {
+    let (d, m) = (data.to_str().unwrap(), model.to_str().unwrap());
+    let mut args = vec!["identify", d, "--input", "u", "--output", "theta", "-o", m];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
 #[test]
 fn identifies_a_closed_loop_and_writes_model_report_plot() {
     let dir = tempfile::tempdir().unwrap();
     let data = closed_loop_csv(dir.path(), 6000, 0.18);
     let model = dir.path().join("m.json");
-    let (code, out, err) = run(&[
-        "identify",
-        data.to_str().unwrap(),
-        "--input",
-        "u",
-        "--output",
-        "theta",
-        "-o",
-        model.to_str().unwrap(),
-    ]);
+    let (code, out, err) = identify(&data, &model, &[]);
     assert_eq!(code, 0, "{err}");
     assert!(
         out.contains("canonical correlations") && out.contains("order: 2"),
@@ -129,37 +128,15 @@ fn identifies_a_closed_loop_and_writes_model_report_plot() {
     let svg = std::fs::read_to_string(dir.path().join("m.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("measured"));
     // Existing outputs are not replaced without --force.
-    let (code, _, err) = run(&[
-        "identify",
-        data.to_str().unwrap(),
-        "--input",
-        "u",
-        "--output",
-        "theta",
-        "-o",
-        model.to_str().unwrap(),
-    ]);
+    let (code, _, err) = identify(&data, &model, &[]);
     assert_eq!(code, 2);
     assert!(err.starts_with("error: ") && err.contains("--force"), "{err}");
     // CVA runs on the same data, with an explicit order and horizons.
-    let (code, out, err) = run(&[
-        "identify",
-        data.to_str().unwrap(),
-        "--input",
-        "u",
-        "--output",
-        "theta",
-        "--method",
-        "cva",
-        "--order",
-        "2",
-        "--past",
-        "15",
-        "--future",
-        "10",
-        "-o",
-        dir.path().join("cva.json").to_str().unwrap(),
-    ]);
+    let (code, out, err) = identify(
+        &data,
+        &dir.path().join("cva.json"),
+        &["--method", "cva", "--order", "2", "--past", "15", "--future", "10"],
+    );
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("CVA"));
 }
@@ -177,23 +154,19 @@ fn open_loop_methods_recover_the_plant() {
     ];
     for (method, name) in [("moesp", "PO-MOESP (open-loop)"), ("cva", "CVA (open-loop)")] {
         let model = dir.path().join(format!("{method}.json"));
-        let (code, out, err) = run(&[
-            "identify",
-            data.to_str().unwrap(),
-            "--input",
-            "u",
-            "--output",
-            "theta",
-            "--method",
-            method,
-            "--order",
-            "2",
-            "--refine",
-            "none",
-            "--no-feedthrough",
-            "-o",
-            model.to_str().unwrap(),
-        ]);
+        let (code, out, err) = identify(
+            &data,
+            &model,
+            &[
+                "--method",
+                method,
+                "--order",
+                "2",
+                "--refine",
+                "none",
+                "--no-feedthrough",
+            ],
+        );
         assert_eq!(code, 0, "{err}");
         assert!(out.contains(&format!("method: {name}")), "{out}");
         let mf = ModelFile::from_json(&std::fs::read_to_string(&model).unwrap()).unwrap();
@@ -201,24 +174,11 @@ fn open_loop_methods_recover_the_plant() {
         let d = washout_core::linalg::pole_distance(&poles, &truth);
         assert!(d < 0.03, "{method}: poles {poles:?}");
     }
-    let (code, _, err) = run(&[
-        "identify",
-        data.to_str().unwrap(),
-        "--input",
-        "u",
-        "--output",
-        "theta",
-        "--method",
-        "moesp",
-        "--order",
-        "1",
-        "--past",
-        "5",
-        "--future",
-        "1",
-        "-o",
-        dir.path().join("short.json").to_str().unwrap(),
-    ]);
+    let (code, _, err) = identify(
+        &data,
+        &dir.path().join("short.json"),
+        &["--method", "moesp", "--order", "1", "--past", "5", "--future", "1"],
+    );
     assert_eq!(code, 2, "{err}");
     assert!(err.starts_with("error: ") && err.contains("future horizon"), "{err}");
 }

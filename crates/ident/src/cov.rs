@@ -43,11 +43,10 @@
 
 use crate::error::{IdentError, Result};
 use crate::history::History;
+use crate::pool::Pool;
 use crate::qrupdate;
 use crate::record::{Record, Sink};
 use nalgebra::DMatrix;
-use std::sync::mpsc::{channel, sync_channel, Receiver, SyncSender};
-use std::thread::JoinHandle;
 
 /// Rows per block update: large enough that the update runs as matrix products, small enough
 /// that the block stays in cache.
@@ -173,22 +172,8 @@ fn column(_past: usize, future: usize, d: usize, o: isize, c: usize) -> usize {
 /// Langou 2012). The arithmetic per row is the same; on a machine with free cores the update
 /// costs less wall time.
 struct Updater {
-    workers: Vec<Worker>,
-    next: usize,
+    pool: Pool<(DMatrix<f64>, usize), DMatrix<f64>>,
     n: usize,
-}
-
-struct Worker {
-    jobs: Option<SyncSender<Job>>,
-    factors: Receiver<DMatrix<f64>>,
-    handle: Option<JoinHandle<()>>,
-}
-
-enum Job {
-    /// A block and its number of filled rows.
-    Rows(DMatrix<f64>, usize),
-    /// Send the factor back and start a new one.
-    Take,
 }
 
 /// Update threads: two when the machine has two or more cores, else one.
@@ -196,82 +181,36 @@ fn workers() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, 2)
 }
 
-fn stopped() -> IdentError {
-    IdentError::Internal("a factor update thread stopped".into())
-}
-
-impl Worker {
-    fn new(n: usize) -> Worker {
-        let (jobs, rx) = sync_channel::<Job>(2);
-        let (tx, factors) = channel();
-        let handle = std::thread::spawn(move || {
-            let mut raug = DMatrix::<f64>::zeros(n, n);
-            for job in rx {
-                match job {
-                    Job::Rows(mut block, rows) => qrupdate::update(&mut raug, &mut block, rows),
-                    Job::Take => {
-                        let done = std::mem::replace(&mut raug, DMatrix::zeros(n, n));
-                        if tx.send(done).is_err() {
-                            return;
-                        }
-                    }
-                }
-            }
-        });
-        Worker {
-            jobs: Some(jobs),
-            factors,
-            handle: Some(handle),
-        }
-    }
-
-    fn send(&self, job: Job) -> Result<()> {
-        self.jobs.as_ref().and_then(|j| j.send(job).ok()).ok_or_else(stopped)
-    }
-}
-
 impl Updater {
     fn new(n: usize, threads: usize) -> Updater {
-        Updater {
-            workers: (0..threads.max(1)).map(|_| Worker::new(n)).collect(),
-            next: 0,
-            n,
-        }
+        let pool = Pool::new(
+            threads,
+            "factor update",
+            move || DMatrix::<f64>::zeros(n, n),
+            |raug: &mut DMatrix<f64>, (mut block, rows): (DMatrix<f64>, usize)| {
+                qrupdate::update(raug, &mut block, rows)
+            },
+        );
+        Updater { pool, n }
     }
 
     fn send(&mut self, block: DMatrix<f64>, rows: usize) -> Result<()> {
-        let w = &self.workers[self.next];
-        self.next = (self.next + 1) % self.workers.len();
-        w.send(Job::Rows(block, rows))
+        self.pool.send((block, rows))
     }
 
     /// The factor of all rows sent since the last call (and every worker starts anew).
     fn take(&mut self) -> Result<DMatrix<f64>> {
-        for w in &self.workers {
-            w.send(Job::Take)?;
-        }
         let mut total = DMatrix::<f64>::zeros(self.n, self.n);
-        for w in &self.workers {
-            let mut part = w.factors.recv().map_err(|_| stopped())?;
+        for mut part in self.pool.take()? {
             qrupdate::update(&mut total, &mut part, self.n);
         }
-        self.next = 0;
         Ok(total)
-    }
-}
-
-impl Drop for Worker {
-    fn drop(&mut self) {
-        self.jobs = None;
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
     }
 }
 
 impl std::fmt::Debug for Updater {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Updater({} threads)", self.workers.len())
+        write!(f, "Updater({} threads)", self.pool.threads())
     }
 }
 
@@ -388,7 +327,7 @@ impl Accumulator {
     /// update thread —, sample history, sums): depends on the horizons and channels only,
     /// never on the number of samples pushed.
     pub fn stored_len(&self) -> usize {
-        let (q1, w) = (self.total.nrows() + 1, self.updater.workers.len());
+        let (q1, w) = (self.total.nrows() + 1, self.updater.pool.threads());
         (1 + 3 * w) * self.block.len() + w * q1 * q1 + self.total.len() + self.hist.stored_len() + 6 * self.d
     }
 

@@ -540,31 +540,29 @@ fn score_orders(
         };
         let cut = total > CANDIDATE_SAMPLES;
         let part: &dyn Record = if cut { &tail } else { head };
-        // Two threads, the candidates alternating between them (their costs grow with the
-        // order).
-        let refine_one = |(cand, start, scored): &mut (Candidate, Identified, Scored)| -> Result<()> {
-            let means = (!cut).then_some(start.means.as_slice());
-            if let Ok(rf) = pem::refine(&start.model, Some(&start.k), part, means, &ro) {
-                if !matches!(rf.status, Status::Kept(_)) {
-                    cand.refined = judge.evaluate(&rf.model, Some(&rf.k), focus)?;
-                    if cand.refined.is_some() {
-                        *scored = Scored {
-                            model: rf.model,
-                            k: rf.k,
-                        };
+        // Two at a time (their costs grow with the order, so they alternate).
+        let refined = on_two_threads(
+            &cands,
+            "refinement",
+            |(_, start, _)| -> Result<Option<(Evaluation, Refined)>> {
+                let means = (!cut).then_some(start.means.as_slice());
+                match pem::refine(&start.model, Some(&start.k), part, means, &ro) {
+                    Ok(rf) if !matches!(rf.status, Status::Kept(_)) => {
+                        Ok(judge.evaluate(&rf.model, Some(&rf.k), focus)?.map(|e| (e, rf)))
                     }
+                    _ => Ok(None),
                 }
+            },
+        )?;
+        for ((cand, _, scored), r) in cands.iter_mut().zip(refined) {
+            if let Some((e, rf)) = r? {
+                cand.refined = Some(e);
+                *scored = Scored {
+                    model: rf.model,
+                    k: rf.k,
+                };
             }
-            Ok(())
-        };
-        let (mut even, mut odd): (Vec<_>, Vec<_>) = cands.iter_mut().enumerate().partition(|(i, _)| i % 2 == 0);
-        std::thread::scope(|s| -> Result<()> {
-            let other = s.spawn(|| odd.iter_mut().try_for_each(|(_, c)| refine_one(c)));
-            even.iter_mut().try_for_each(|(_, c)| refine_one(c))?;
-            other
-                .join()
-                .map_err(|_| IdentError::Internal("a refinement thread stopped".into()))?
-        })?;
+        }
     }
     Ok(cands.into_iter().map(|c| (c.0, c.2)).collect())
 }
@@ -661,17 +659,7 @@ fn refine_from_starts(
         };
         scored.ok().flatten().map(|e| e.cost)
     };
-    let scores: Vec<Option<f64>> = std::thread::scope(|s| -> Result<Vec<Option<f64>>> {
-        let (mine, theirs) = starts.split_at(starts.len() / 2);
-        let other = s.spawn(move || theirs.iter().map(score).collect::<Vec<_>>());
-        let mut all: Vec<Option<f64>> = mine.iter().map(score).collect();
-        all.extend(
-            other
-                .join()
-                .map_err(|_| IdentError::Internal("a refinement thread stopped".into()))?,
-        );
-        Ok(all)
-    })?;
+    let scores = on_two_threads(&starts, "refinement", score)?;
     let cost = |i: usize| scores[i].unwrap_or(f64::INFINITY);
     let best = (0..starts.len())
         .filter(|&i| scores[i].is_some())
@@ -876,19 +864,34 @@ fn validate_side_by_side(
     free: &Identified,
     zero: Option<&Identified>,
 ) -> Result<(Validation, Option<Validation>)> {
-    let run = |id: &Identified| validate_record(&id.model, &id.k, id.means.clone(), data, FEEDBACK_LAGS, REPORT_TAIL);
-    std::thread::scope(|s| {
-        let other = zero.map(|z| s.spawn(move || run(z)));
-        let free_val = run(free)?;
-        let zero_val = match other {
-            Some(h) => Some(
-                h.join()
-                    .map_err(|_| IdentError::Internal("a validation thread stopped".into()))??,
-            ),
-            None => None,
-        };
-        Ok((free_val, zero_val))
-    })
+    let models: Vec<&Identified> = std::iter::once(free).chain(zero).collect();
+    let mut vals = on_two_threads(&models, "validation", |id| {
+        validate_record(&id.model, &id.k, id.means.clone(), data, FEEDBACK_LAGS, REPORT_TAIL)
+    })?
+    .into_iter();
+    let free_val = vals
+        .next()
+        .ok_or_else(|| IdentError::Internal("no validation of the D-free model".into()))??;
+    Ok((free_val, vals.next().transpose()?))
+}
+
+/// `f` of every item, in item order, on two threads (the items alternate between them, so
+/// that costs growing along the list are shared evenly); the results do not depend on the
+/// sharing. `what` names the work if a thread stops.
+fn on_two_threads<T: Sync, R: Send>(items: &[T], what: &str, f: impl Fn(&T) -> R + Sync) -> Result<Vec<R>> {
+    let (mine, theirs) = std::thread::scope(|s| {
+        let other = s.spawn(|| items.iter().skip(1).step_by(2).map(&f).collect::<Vec<R>>());
+        let mine: Vec<R> = items.iter().step_by(2).map(&f).collect();
+        (mine, other.join())
+    });
+    let theirs = theirs.map_err(|_| IdentError::Internal(format!("a {what} thread stopped")))?;
+    let mut out = Vec::with_capacity(items.len());
+    let mut theirs = theirs.into_iter();
+    for r in mine {
+        out.push(r);
+        out.extend(theirs.next());
+    }
+    Ok(out)
 }
 
 /// The name of a subspace method in reports.

@@ -36,10 +36,10 @@
 
 use crate::cov::{Accumulation, StackFactor};
 use crate::error::{IdentError, Result};
+use crate::pool::Pool;
 use crate::record::{Event, Record};
 use nalgebra::DMatrix;
-use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender};
-use std::thread::JoinHandle;
+use std::sync::mpsc::{channel, Receiver};
 
 /// The largest κ(R)²·u·g at which the Gram route is kept: its regressions then agree with
 /// the square-root ones to about eight digits, far below the statistical error of any
@@ -65,67 +65,6 @@ pub struct GramFactor {
 struct Sums {
     lagged: Vec<f64>,
     sum: Vec<f64>,
-}
-
-enum Job {
-    /// A columnar block (d columns of H + n samples, H = L − 1 history) and n.
-    Block(Vec<f64>, usize),
-    /// Send the sums back and start anew.
-    Take,
-}
-
-struct Worker {
-    jobs: Option<SyncSender<Job>>,
-    sums: Receiver<Vec<f64>>,
-    handle: Option<JoinHandle<()>>,
-}
-
-fn stopped() -> IdentError {
-    IdentError::Internal("a lagged-product thread stopped".into())
-}
-
-impl Worker {
-    fn new(d: usize, l: usize, free: Sender<Vec<f64>>) -> Worker {
-        let (jobs, rx) = sync_channel::<Job>(2);
-        let (tx, sums) = channel();
-        let handle = std::thread::spawn(move || {
-            let mut acc = Sums {
-                lagged: vec![0.0; l * d * d],
-                sum: vec![0.0; d],
-            };
-            for job in rx {
-                match job {
-                    Job::Block(buf, n) => {
-                        lagged_block(&buf, n, d, l, &mut acc);
-                        let _ = free.send(buf);
-                    }
-                    Job::Take => {
-                        let mut out = std::mem::take(&mut acc.lagged);
-                        out.extend_from_slice(&acc.sum);
-                        acc.lagged = vec![0.0; l * d * d];
-                        acc.sum.iter_mut().for_each(|v| *v = 0.0);
-                        if tx.send(out).is_err() {
-                            return;
-                        }
-                    }
-                }
-            }
-        });
-        Worker {
-            jobs: Some(jobs),
-            sums,
-            handle: Some(handle),
-        }
-    }
-}
-
-impl Drop for Worker {
-    fn drop(&mut self) {
-        self.jobs = None;
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
-    }
 }
 
 /// Adds the lagged products and sums of the n new samples of a block to `acc`.
@@ -160,8 +99,9 @@ struct GramAccumulator {
     /// Columnar block: d columns of H + BLOCK, the first H the samples before it.
     buf: Vec<f64>,
     filled: usize,
-    workers: Vec<Worker>,
-    next: usize,
+    /// Workers adding the lagged products of a columnar block (d columns of H + n samples,
+    /// H = L − 1 history) and n to their partial sums.
+    workers: Pool<(Vec<f64>, usize), Sums>,
     /// Blocks the workers are done with, for reuse.
     free: Receiver<Vec<f64>>,
     // Totals.
@@ -189,6 +129,18 @@ impl GramAccumulator {
         let (d, l) = (m + r, past + future);
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, 4);
         let (free_tx, free) = channel();
+        let workers = Pool::new(
+            threads,
+            "lagged-product",
+            move || Sums {
+                lagged: vec![0.0; l * d * d],
+                sum: vec![0.0; d],
+            },
+            move |acc: &mut Sums, (buf, n): (Vec<f64>, usize)| {
+                lagged_block(&buf, n, d, l, acc);
+                let _ = free_tx.send(buf);
+            },
+        );
         Ok(GramAccumulator {
             m,
             r,
@@ -202,8 +154,7 @@ impl GramAccumulator {
             head: Vec::with_capacity(l * d),
             buf: vec![0.0; d * (l - 1 + BLOCK)],
             filled: 0,
-            workers: (0..threads).map(|_| Worker::new(d, l, free_tx.clone())).collect(),
-            next: 0,
+            workers,
             free,
             gram: DMatrix::zeros(l * d, l * d),
             windows: 0,
@@ -221,14 +172,7 @@ impl GramAccumulator {
     /// Rows of a pass block: outputs `y` (rows × m) and inputs `u` (rows × r), row-major.
     fn push_rows(&mut self, y: &[f64], u: &[f64]) -> Result<()> {
         let (m, r, d) = (self.m, self.r, self.d);
-        let rows = y.len().checked_div(m).unwrap_or(0);
-        if y.len() != rows * m || u.len() != rows * r {
-            return Err(IdentError::Dimension(format!(
-                "a block of {} outputs and {} inputs is not whole samples of {m} outputs and {r} inputs",
-                y.len(),
-                u.len()
-            )));
-        }
+        let rows = crate::record::whole_samples(y, u, m, r)?;
         let (h, stride) = (self.l - 1, self.stride());
         let mut row = 0;
         while row < rows {
@@ -293,12 +237,7 @@ impl GramAccumulator {
             next[c * stride..c * stride + h].copy_from_slice(&self.buf[end - h..end]);
         }
         let full = std::mem::replace(&mut self.buf, next);
-        let w = &self.workers[self.next];
-        self.next = (self.next + 1) % self.workers.len();
-        w.jobs
-            .as_ref()
-            .and_then(|j| j.send(Job::Block(full, self.filled)).ok())
-            .ok_or_else(stopped)?;
+        self.workers.send((full, self.filled))?;
         self.filled = 0;
         Ok(())
     }
@@ -330,22 +269,14 @@ impl GramAccumulator {
         self.send_block()?;
         let mut lagged = vec![0.0; l * d * d];
         let mut sum = vec![0.0; d];
-        for w in &self.workers {
-            w.jobs
-                .as_ref()
-                .and_then(|j| j.send(Job::Take).ok())
-                .ok_or_else(stopped)?;
-        }
-        for w in &self.workers {
-            let part = w.sums.recv().map_err(|_| stopped())?;
-            for (a, b) in lagged.iter_mut().zip(&part[..l * d * d]) {
+        for part in self.workers.take()? {
+            for (a, b) in lagged.iter_mut().zip(&part.lagged) {
                 *a += b;
             }
-            for (a, b) in sum.iter_mut().zip(&part[l * d * d..]) {
+            for (a, b) in sum.iter_mut().zip(&part.sum) {
                 *a += b;
             }
         }
-        self.next = 0;
         // The next experiment starts with no samples before it (zero history).
         for c in 0..d {
             self.buf[c * stride..c * stride + h].iter_mut().for_each(|v| *v = 0.0);

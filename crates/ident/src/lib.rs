@@ -43,6 +43,7 @@ mod history;
 mod initial;
 mod lagged;
 pub mod pem;
+mod pool;
 pub mod qrupdate;
 pub mod record;
 pub mod subspace;

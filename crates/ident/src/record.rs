@@ -209,20 +209,27 @@ pub trait Sink {
     fn end(&mut self) -> Result<()>;
 }
 
+/// The samples in a block of `y` (rows × m) and `u` (rows × r), or a
+/// [`IdentError::Dimension`] error when they are not whole samples.
+pub(crate) fn whole_samples(y: &[f64], u: &[f64], m: usize, r: usize) -> Result<usize> {
+    let rows = y.len().checked_div(m).unwrap_or(0);
+    if y.len() != rows * m || u.len() != rows * r {
+        return Err(IdentError::Dimension(format!(
+            "a block of {} outputs and {} inputs is not whole samples of {m} outputs and {r} inputs",
+            y.len(),
+            u.len()
+        )));
+    }
+    Ok(rows)
+}
+
 /// Feeds every sample of a pass to `sink`, and the end of each experiment; a block that is
 /// not whole samples is a [`IdentError::Dimension`] error.
 pub fn feed(record: &dyn Record, sink: &mut dyn Sink) -> Result<()> {
     let (m, r) = record.channels();
     record.pass(&mut |ev| match ev {
         Event::Samples { y, u } => {
-            let rows = y.len().checked_div(m).unwrap_or(0);
-            if y.len() != rows * m || u.len() != rows * r {
-                return Err(IdentError::Dimension(format!(
-                    "a block of {} outputs and {} inputs is not whole samples of {m} outputs and {r} inputs",
-                    y.len(),
-                    u.len()
-                )));
-            }
+            let rows = whole_samples(y, u, m, r)?;
             for t in 0..rows {
                 sink.sample(&y[t * m..(t + 1) * m], &u[t * r..(t + 1) * r])?;
             }

@@ -690,6 +690,14 @@ mod tests {
         }
     }
 
+    /// The errors of the chunked reader (two threads, chunks of `chunk` bytes) and of the
+    /// line-by-line reader on the same file (columns u, y).
+    fn both_errors(p: &Path, chunk: usize) -> (IdentError, IdentError) {
+        let got =
+            CsvRecord::open_with(&[p.to_path_buf()], &s(&["u"]), &s(&["y"]), None, &options(0, 2, chunk)).unwrap_err();
+        (got, read_csv(p, &s(&["u"]), &s(&["y"]), None).unwrap_err())
+    }
+
     /// An error in a later chunk names the same row and column as the line-by-line reader —
     /// at every position relative to the chunk boundaries (chunks of 40 bytes, two threads).
     #[test]
@@ -719,30 +727,14 @@ mod tests {
                     }
                 }
                 std::fs::write(&p, &text).unwrap();
-                let want = read_csv(&p, &s(&["u"]), &s(&["y"]), None).unwrap_err();
-                let got = CsvRecord::open_with(
-                    std::slice::from_ref(&p),
-                    &s(&["u"]),
-                    &s(&["y"]),
-                    None,
-                    &options(0, 2, 40),
-                )
-                .unwrap_err();
+                let (got, want) = both_errors(&p, 40);
                 assert_eq!(got, want, "{what} at sample {at}");
                 assert!(got.to_string().contains("row "), "{got}");
             }
         }
         // Uneven spacing: the same message (with --dt: accepted, as by the line reader).
         std::fs::write(&p, "t,u,y\n0,1,2\n1,1,3\n3,1,2\n").unwrap();
-        let want = read_csv(&p, &s(&["u"]), &s(&["y"]), None).unwrap_err();
-        let got = CsvRecord::open_with(
-            std::slice::from_ref(&p),
-            &s(&["u"]),
-            &s(&["y"]),
-            None,
-            &options(0, 2, 8),
-        )
-        .unwrap_err();
+        let (got, want) = both_errors(&p, 8);
         assert_eq!(got, want);
         assert!(got.to_string().contains("not uniformly spaced"));
         let rec = CsvRecord::open(std::slice::from_ref(&p), &s(&["u"]), &s(&["y"]), Some(0.5)).unwrap();

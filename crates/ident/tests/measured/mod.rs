@@ -6,19 +6,13 @@
 
 use std::path::Path;
 use washout_ident::compare::{compare, CompareOptions};
-use washout_ident::csvio::read_csv;
 use washout_ident::estimate::{estimate, EstimateOptions, Feedthrough};
 use washout_ident::pem::Focus;
 use washout_ident::subspace::Options;
 
+/// Two thirds (rounded) estimate, the rest validates.
 fn split(name: &str) -> (Vec<washout_ident::IoData>, Vec<washout_ident::IoData>) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../examples/measured")
-        .join(name);
-    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-    let d = read_csv(&path, &s(&["u"]), &s(&["y"]), None).unwrap();
-    let cut = (d.len() as f64 * 2.0 / 3.0).round() as usize;
-    (vec![d.slice(0, cut).unwrap()], vec![d.slice(cut, d.len()).unwrap()])
+    super::measured_split(name, |n| (n as f64 * 2.0 / 3.0).round() as usize)
 }
 
 /// Held-out fit of the final model: simulation or one-step prediction (None if unstable).
@@ -64,17 +58,6 @@ fn refinement_never_worsens_the_heldout_fit_on_measured_records() {
     }
 }
 
-/// The split of `bench/ident_vs_peers.py`: the first ⌊2N/3⌋ samples estimate, the rest validate.
-fn split_as_bench(name: &str) -> (Vec<washout_ident::IoData>, Vec<washout_ident::IoData>) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../examples/measured")
-        .join(name);
-    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-    let d = read_csv(&path, &s(&["u"]), &s(&["y"]), None).unwrap();
-    let cut = 2 * d.len() / 3;
-    (vec![d.slice(0, cut).unwrap()], vec![d.slice(cut, d.len()).unwrap()])
-}
-
 /// The peers' held-out simulation fits, from `tests/fixtures/peers.json`, written by
 /// `python3 bench/ident_vs_peers.py --no-washout --json crates/ident/tests/fixtures/peers.json`
 /// (nfoursid and SIPPY's N4SID, MOESP, CVA, PARSIM-K with and without D, scored by the
@@ -100,7 +83,7 @@ fn defaults_within_five_points_of_the_best_peer_on_measured_records() {
         ("robot_arm", "robot_arm.csv", 6),
         ("heating_system", "heating_system.csv", 2),
     ] {
-        let (est_data, val) = split_as_bench(file);
+        let (est_data, val) = super::bench_split(file);
         let dt = est_data[0].dt;
         let (at_ref, any) = best_peers(record, reference);
         let auto = estimate(&est_data, dt, &EstimateOptions::default()).unwrap();

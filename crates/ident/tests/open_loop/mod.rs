@@ -7,11 +7,9 @@
 
 use nalgebra::DMatrix;
 use serde_json::Value;
-use std::path::Path;
 use std::sync::OnceLock;
 use washout_core::C64;
 use washout_ident::compare::{compare, CompareOptions};
-use washout_ident::csvio::read_csv;
 use washout_ident::subspace::{identify, Identified, Method, Options};
 use washout_ident::IoData;
 
@@ -152,7 +150,7 @@ fn open_loop_methods_match_the_numpy_reference_on_a_simulated_record() {
 #[test]
 fn open_loop_methods_match_the_numpy_reference_on_the_robot_arm() {
     let arm = &fixture()["robot_arm"];
-    let (est, _) = split("robot_arm.csv");
+    let (est, _) = super::bench_split("robot_arm.csv");
     assert_eq!(est[0].len() as u64, arm["samples"].as_u64().unwrap());
     for (key, want) in arm["models"].as_object().unwrap() {
         let (method, feed) = method_of(key);
@@ -166,18 +164,6 @@ fn open_loop_methods_match_the_numpy_reference_on_the_robot_arm() {
         };
         assert_close(&format!("robot arm {key}"), &errors(&id, want), &tol);
     }
-}
-
-/// The records of `examples/measured`, split like bench/ident_vs_peers.py: the first
-/// ⌊2N/3⌋ samples for estimation, the rest for validation.
-fn split(name: &str) -> (Vec<IoData>, Vec<IoData>) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../examples/measured")
-        .join(name);
-    let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-    let d = read_csv(&path, &s(&["u"]), &s(&["y"]), None).unwrap();
-    let cut = 2 * d.len() / 3;
-    (vec![d.slice(0, cut).unwrap()], vec![d.slice(cut, d.len()).unwrap()])
 }
 
 const RECORDS: [&str; 3] = ["exchanger", "robot_arm", "heating_system"];
@@ -204,7 +190,7 @@ fn runs() -> &'static [Run] {
     RUNS.get_or_init(|| {
         let mut out = Vec::new();
         for record in RECORDS {
-            let (est, val) = split(&format!("{record}.csv"));
+            let (est, val) = super::bench_split(&format!("{record}.csv"));
             for (variant, method, feedthrough) in VARIANTS {
                 for order in 1..=8 {
                     let opts = Options {
