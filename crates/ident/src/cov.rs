@@ -230,6 +230,23 @@ pub(crate) fn channel_scales(sumsq: &[f64], samples: usize, means: &[Vec<f64>], 
     Ok(scale)
 }
 
+/// The settings both window accumulators (this one and [`crate::gram`]) need: an output,
+/// horizons of at least one sample, a name per channel.
+pub(crate) fn check_window_shape(m: usize, r: usize, past: usize, future: usize, names: &[String]) -> Result<()> {
+    if m == 0 {
+        return Err(IdentError::Settings("at least one output is needed".into()));
+    }
+    if past == 0 || future == 0 {
+        return Err(IdentError::Settings(format!(
+            "horizons must be >= 1 (past {past}, future {future})"
+        )));
+    }
+    if names.len() != m + r {
+        return Err(IdentError::Dimension("channel names do not match m + r".into()));
+    }
+    Ok(())
+}
+
 /// One-pass accumulator of [`StackFactor`]; push samples, end experiments, finish.
 #[derive(Debug)]
 pub struct Accumulator {
@@ -270,17 +287,7 @@ impl Accumulator {
     /// Accumulator for m outputs, r inputs, past and future horizons. `names` are the channel
     /// names [outputs…, inputs…] used in error messages.
     pub fn new(m: usize, r: usize, past: usize, future: usize, names: Vec<String>) -> Result<Self> {
-        if m == 0 {
-            return Err(IdentError::Settings("at least one output is needed".into()));
-        }
-        if past == 0 || future == 0 {
-            return Err(IdentError::Settings(format!(
-                "horizons must be >= 1 (past {past}, future {future})"
-            )));
-        }
-        if names.len() != m + r {
-            return Err(IdentError::Dimension("channel names do not match m + r".into()));
-        }
+        check_window_shape(m, r, past, future, &names)?;
         let d = m + r;
         let l = past + future;
         let q = l * d;

@@ -115,17 +115,7 @@ struct GramAccumulator {
 
 impl GramAccumulator {
     fn new(m: usize, r: usize, past: usize, future: usize, names: Vec<String>) -> Result<Self> {
-        if m == 0 {
-            return Err(IdentError::Settings("at least one output is needed".into()));
-        }
-        if past == 0 || future == 0 {
-            return Err(IdentError::Settings(format!(
-                "horizons must be >= 1 (past {past}, future {future})"
-            )));
-        }
-        if names.len() != m + r {
-            return Err(IdentError::Dimension("channel names do not match m + r".into()));
-        }
+        crate::cov::check_window_shape(m, r, past, future, &names)?;
         let (d, l) = (m + r, past + future);
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, 4);
         let (free_tx, free) = channel();
