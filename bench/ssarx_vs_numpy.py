@@ -31,9 +31,10 @@ parameters C A^i B, C A^i K (i < 20; both are invariant to the state basis). A s
 the distance of each estimate's poles to the true plant poles (nfoursid is an open-loop method:
 under feedback it is biased).
 
-BLAS threads: `washout` is single-threaded, so numpy's BLAS is pinned to one thread too
-(OPENBLAS_NUM_THREADS etc. = --blas-threads, default 1, set before numpy is imported; on this
-shared 2-core machine two OpenBLAS threads were 5× slower, not faster). Ours, the numpy estimator
+Threads: `washout identify` parses the CSV chunks and runs its two validation passes on all
+available cores (two on the CI machine). numpy's BLAS gets --blas-threads (OPENBLAS_NUM_THREADS
+etc., default 1, set before numpy is imported): on this shared 2-core machine two OpenBLAS
+threads made the reference 5× slower, not faster, so one thread is the reference's best. Ours, the numpy estimator
 and the CSV load get one untimed warm-up call first (file in the page cache, BLAS started);
 nfoursid, seconds per call, does not.
 

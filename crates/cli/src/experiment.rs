@@ -11,7 +11,8 @@ use clap::Args;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use washout_sim::experiment::{monte_carlo, ExperimentConfig, Phase, RunOutcome};
+use washout_sim::experiment::{monte_carlo, phase_names, ExperimentConfig, Phase, RunOutcome, FAMILIES};
+use washout_sim::stats;
 
 #[derive(Args)]
 pub struct ExperimentArgs {
@@ -33,18 +34,6 @@ pub struct ExperimentArgs {
     pub scatter: f64,
 }
 
-const PHASES: [&str; 9] = [
-    "manual",
-    "initial",
-    "tuned",
-    "conventional",
-    "washout_filter",
-    "delayed_feedback",
-    "manual_drift",
-    "tuned_drift",
-    "conventional_drift",
-];
-
 /// A summarized quantity of a phase.
 type Metric = fn(&Phase) -> f64;
 
@@ -56,11 +45,25 @@ fn phase_json(p: &Phase) -> Value {
         "damping": if m.damping.is_finite() { json!(m.damping) } else { Value::Null },
         "fell": m.fell, "fell_with_support": m.fell_with_support, "max_abs_x": m.max_abs_x, "interventions": m.interventions,
         "k1_residual": p.k1_residual, "slowest_pole_distance": p.slowest_pole_distance,
+        "excitation_n": p.excitation,
     })
 }
 
+/// A number for JSON: finite, or the strings "inf" / "-inf" (JSON has no infinity).
+fn num(v: f64) -> Value {
+    if v.is_finite() {
+        json!(v)
+    } else if v.is_nan() {
+        Value::Null
+    } else if v > 0.0 {
+        json!("inf")
+    } else {
+        json!("-inf")
+    }
+}
+
 fn quartiles(mut v: Vec<f64>) -> Option<(f64, f64, f64)> {
-    v.retain(|x| x.is_finite());
+    v.retain(|x| !x.is_nan());
     if v.is_empty() {
         return None;
     }
@@ -68,15 +71,34 @@ fn quartiles(mut v: Vec<f64>) -> Option<(f64, f64, f64)> {
     let q = |f: f64| {
         let pos = f * (v.len() - 1) as f64;
         let (i, t) = (pos.floor() as usize, pos - pos.floor());
-        v[i] + t * (v[(i + 1).min(v.len() - 1)] - v[i])
+        let (a, b) = (v[i], v[(i + 1).min(v.len() - 1)]);
+        if t == 0.0 || a == b {
+            a
+        } else {
+            a + t * (b - a)
+        }
     };
     Some((q(0.25), q(0.5), q(0.75)))
 }
 
-fn values(runs: &[RunOutcome], phase: &str, f: impl Fn(&Phase) -> f64) -> Vec<f64> {
+fn phase_of<'a>(r: &'a RunOutcome, phase: &str) -> Option<&'a Phase> {
+    r.phases.iter().find(|p| p.name == phase)
+}
+
+/// A phase's value of a metric: the metric, or +∞ if the pendulum fell in that phase (a fall
+/// is the worst outcome and never dropped; `washout_sim::stats`).
+fn outcome(p: &Phase, f: Metric) -> f64 {
+    if p.metrics.fell {
+        f64::INFINITY
+    } else {
+        f(p)
+    }
+}
+
+fn values(runs: &[RunOutcome], phase: &str, f: Metric) -> Vec<f64> {
     runs.iter()
-        .filter_map(|r| r.phases.iter().find(|p| p.name == phase))
-        .map(f)
+        .filter_map(|r| phase_of(r, phase))
+        .map(|p| outcome(p, f))
         .collect()
 }
 
@@ -90,16 +112,48 @@ struct Counts {
 }
 
 fn counts(runs: &[RunOutcome], phase: &str) -> Counts {
-    let ps: Vec<&Phase> = runs
-        .iter()
-        .filter_map(|r| r.phases.iter().find(|p| p.name == phase))
-        .collect();
+    let ps: Vec<&Phase> = runs.iter().filter_map(|r| phase_of(r, phase)).collect();
     Counts {
         runs: ps.len(),
         fell: ps.iter().filter(|p| p.metrics.fell).count(),
         fell_with_support: ps.iter().filter(|p| p.metrics.fell_with_support).count(),
         interventions: ps.iter().map(|p| p.metrics.interventions).sum(),
     }
+}
+
+/// The paired comparisons of the summary: (numerator, denominator).
+const PAIRS: [(&str, &str); 11] = [
+    ("tuned", "manual"),
+    ("tuned", "initial"),
+    ("tuned", "conventional"),
+    ("tuned", "washout_filter"),
+    ("tuned", "delayed_feedback"),
+    ("double_zero", "tuned"),
+    ("tuned_ramp", "manual_ramp"),
+    ("double_zero_ramp", "tuned_ramp"),
+    ("tuned_drift", "manual_drift"),
+    ("double_zero_drift", "tuned_drift"),
+    ("initial", "manual"),
+];
+
+/// Metrics of the paired ratios.
+const RATIO_METRICS: [(&str, Metric); 3] = [
+    ("rms_theta_dev", |p| p.metrics.rms_theta_dev),
+    ("std_v", |p| p.metrics.std_v),
+    ("abs_mean_u_last30", |p| p.metrics.mean_u_last30.abs()),
+];
+
+/// Per-run ratios num/den of a metric over the runs that have both phases (falls: module docs
+/// of `washout_sim::stats`).
+fn ratios(runs: &[RunOutcome], num: &str, den: &str, f: Metric) -> Vec<f64> {
+    runs.iter()
+        .filter_map(|r| Some((phase_of(r, num)?, phase_of(r, den)?)))
+        .map(|(a, b)| stats::paired_ratio(outcome(a, f), outcome(b, f)))
+        .collect()
+}
+
+fn summary_json(s: &stats::Summary) -> Value {
+    json!({"n": s.n, "median": num(s.median), "ci95": [num(s.ci95.0), num(s.ci95.1)]})
 }
 
 pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
@@ -145,6 +199,30 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
             for p in &r.phases {
                 o.insert(p.name.into(), phase_json(p));
             }
+            let ident: serde_json::Map<String, Value> = r
+                .identification
+                .iter()
+                .map(|i| {
+                    (
+                        i.name.to_string(),
+                        json!({"duration_s": i.duration, "excitation_n": i.excitation, "samples": i.samples,
+                               "fell": i.metrics.fell, "rms_theta_dev": i.metrics.rms_theta_dev, "std_v": i.metrics.std_v}),
+                    )
+                })
+                .collect();
+            o.insert("identification".into(), Value::Object(ident));
+            let designs: serde_json::Map<String, Value> = r
+                .designs
+                .iter()
+                .map(|d| {
+                    (
+                        d.phase.to_string(),
+                        json!({"cost": d.cost.map(|c| c.total), "output_variance": d.cost.map(|c| c.output),
+                               "effort_variance": d.cost.map(|c| c.effort), "detail": d.detail}),
+                    )
+                })
+                .collect();
+            o.insert("designs".into(), Value::Object(designs));
             o.insert("notes".into(), json!(r.notes));
             Value::Object(o)
         })
@@ -157,12 +235,13 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         ("dominant_freq_hz", |p| p.metrics.dominant_freq_hz),
         ("damping", |p| p.metrics.damping),
     ];
+    let phases = phase_names();
     let mut summary = serde_json::Map::new();
-    for ph in PHASES {
+    for &ph in &phases {
         let mut o = serde_json::Map::new();
         for (name, f) in metric_fns {
             if let Some((q1, med, q3)) = quartiles(values(&runs, ph, f)) {
-                o.insert(name.into(), json!({"q1": q1, "median": med, "q3": q3}));
+                o.insert(name.into(), json!({"q1": num(q1), "median": num(med), "q3": num(q3)}));
             }
         }
         let c = counts(&runs, ph);
@@ -170,12 +249,45 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         o.insert("fell".into(), json!(c.fell));
         o.insert("fell_with_support".into(), json!(c.fell_with_support));
         o.insert("interventions".into(), json!(c.interventions));
+        o.insert("excitation_n".into(), json!(0.0));
         summary.insert(ph.into(), Value::Object(o));
     }
+    let mut paired = serde_json::Map::new();
+    for (k, (a, b)) in PAIRS.iter().enumerate() {
+        let mut o = serde_json::Map::new();
+        for (j, (name, f)) in RATIO_METRICS.iter().enumerate() {
+            let seed = args.seed.wrapping_mul(7919).wrapping_add((k * 16 + j) as u64);
+            if *name == "abs_mean_u_last30" && b.starts_with("manual") {
+                continue; // manual control has no support input: the ratio says nothing
+            }
+            if let Some(sm) = stats::summarize(&ratios(&runs, a, b, *f), seed) {
+                o.insert((*name).into(), summary_json(&sm));
+            }
+        }
+        paired.insert(format!("{a}/{b}"), Value::Object(o));
+    }
+    let costs: serde_json::Map<String, Value> = FAMILIES
+        .iter()
+        .map(|fam| {
+            let v: Vec<f64> = runs
+                .iter()
+                .filter_map(|r| r.designs.iter().find(|d| d.phase == *fam)?.cost.map(|c| c.total))
+                .collect();
+            let q = quartiles(v.clone());
+            (
+                fam.to_string(),
+                json!({"runs": v.len(), "median": q.map(|q| q.1), "q1": q.map(|q| q.0), "q3": q.map(|q| q.2)}),
+            )
+        })
+        .collect();
     let doc = json!({
         "config": {"runs": args.runs, "seed": args.seed, "duration_s": cfg.duration, "ident_duration_s": cfg.ident_duration,
-                   "excitation_n": cfg.excitation, "order": cfg.order, "past": cfg.past, "future": cfg.future, "scatter": cfg.scatter, "keep": cfg.keep, "operator": serde_json::to_value(cfg.operator).unwrap_or(Value::Null)},
-        "summary": summary, "runs": per_run, "elapsed_s": elapsed,
+                   "excitation_n": cfg.excitation, "scored_excitation_n": 0.0, "order": cfg.order, "past": cfg.past,
+                   "future": cfg.future, "scatter": cfg.scatter, "keep": cfg.keep, "effort_weight": cfg.effort_weight,
+                   "ramp_rad_per_s": cfg.ramp, "drift": {"amplitude_rad": cfg.drift.0, "period_s": cfg.drift.1},
+                   "bootstrap_resamples": stats::RESAMPLES,
+                   "operator": serde_json::to_value(cfg.operator).unwrap_or(Value::Null)},
+        "summary": summary, "paired": paired, "design_cost": costs, "runs": per_run, "elapsed_s": elapsed,
     });
     let out = &args.out;
     let mut written = Vec::new();
@@ -201,7 +313,7 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         let series = |f: &dyn Fn(&washout_sim::sampled::Trace, usize) -> f64| -> Vec<washout_plot::Series> {
             r0.phases
                 .iter()
-                .filter(|p| p.name != "conventional")
+                .filter(|p| ["manual", "initial", "tuned"].contains(&p.name))
                 .map(|p| washout_plot::Series {
                     label: p.name.to_string(),
                     x: p.result.trace.t.clone(),
@@ -301,34 +413,109 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
             written.push(path);
         }
     }
-    // Summary table.
+    // Summary tables.
     println!(
-        "{} runs in {elapsed:.1} s (seed {}); medians [quartiles]",
+        "{} runs in {elapsed:.1} s (seed {}); every phase scored without excitation; a fall counts as the worst outcome (inf)",
         args.runs, args.seed
     );
     println!(
-        "{:<19} {:>26} {:>26} {:>22} {:>22} {:>5} {:>6} {:>5}",
-        "phase", "RMS(θ−α) rad", "std(v) N", "|mean u| last 30 s N", "|mean v shift| N", "fell", "w/supp", "supv"
+        "{:<22} {:>4} {:>4} {:>6} {:>4}  {:>26} {:>26} {:>22} {:>22}",
+        "phase",
+        "runs",
+        "fell",
+        "w/supp",
+        "supv",
+        "RMS(θ−α) rad: med [q1, q3]",
+        "std(v) N: med [q1, q3]",
+        "|mean u| 30 s N: med",
+        "|mean v shift| N: med"
     );
-    let fmt = |q: Option<(f64, f64, f64)>| q.map_or("-".to_string(), |(a, m, b)| format!("{m:.4} [{a:.4}, {b:.4}]"));
-    let fmt_small =
-        |q: Option<(f64, f64, f64)>| q.map_or("-".to_string(), |(a, m, b)| format!("{m:.1e} [{a:.0e}, {b:.0e}]"));
-    for ph in PHASES {
+    let show = |v: f64, prec: usize| {
+        if v.is_infinite() {
+            "inf".to_string()
+        } else {
+            format!("{v:.prec$}")
+        }
+    };
+    let fmt = |q: Option<(f64, f64, f64)>| {
+        q.map_or("-".to_string(), |(a, m, b)| {
+            format!("{} [{}, {}]", show(m, 4), show(a, 4), show(b, 4))
+        })
+    };
+    let fmt_small = |q: Option<(f64, f64, f64)>| {
+        q.map_or("-".to_string(), |(_, m, _)| {
+            if m.is_infinite() {
+                "inf".into()
+            } else {
+                format!("{m:.1e}")
+            }
+        })
+    };
+    for &ph in &phases {
         let c = counts(&runs, ph);
         if c.runs == 0 {
             continue;
         }
         println!(
-            "{:<19} {:>26} {:>26} {:>22} {:>22} {:>5} {:>6} {:>5}",
+            "{:<22} {:>4} {:>4} {:>6} {:>4}  {:>26} {:>26} {:>22} {:>22}",
             ph,
+            c.runs,
+            c.fell,
+            c.fell_with_support,
+            c.interventions,
             fmt(quartiles(values(&runs, ph, |p| p.metrics.rms_theta_dev))),
             fmt(quartiles(values(&runs, ph, |p| p.metrics.std_v))),
             fmt_small(quartiles(values(&runs, ph, |p| p.metrics.mean_u_last30.abs()))),
             fmt_small(quartiles(values(&runs, ph, |p| p.mean_v_shift.abs()))),
-            c.fell,
-            c.fell_with_support,
-            c.interventions,
         );
+    }
+    println!();
+    println!(
+        "{:<36} {:>5}  {:>30} {:>30} {:>30}",
+        "paired ratio (per run, a / b)",
+        "pairs",
+        "RMS(θ−α): median [95 % CI]",
+        "std(v): median [95 % CI]",
+        "|mean u| 30 s: median [95 % CI]"
+    );
+    for (k, (a, b)) in PAIRS.iter().enumerate() {
+        let cells: Vec<(usize, String)> = RATIO_METRICS
+            .iter()
+            .enumerate()
+            .map(|(j, (name, f))| {
+                let seed = args.seed.wrapping_mul(7919).wrapping_add((k * 16 + j) as u64);
+                if *name == "abs_mean_u_last30" && b.starts_with("manual") {
+                    return (0, "-".into());
+                }
+                stats::summarize(&ratios(&runs, a, b, *f), seed).map_or((0, "-".into()), |s| {
+                    (
+                        s.n,
+                        format!("{} [{}, {}]", show(s.median, 3), show(s.ci95.0, 3), show(s.ci95.1, 3)),
+                    )
+                })
+            })
+            .collect();
+        println!(
+            "{:<36} {:>5}  {:>30} {:>30} {:>30}",
+            format!("{a} / {b}"),
+            cells[0].0,
+            cells[0].1,
+            cells[1].1,
+            cells[2].1
+        );
+    }
+    println!();
+    println!(
+        "design objective J = var θ + {} var u on the closed-loop model (median over runs):",
+        cfg.effort_weight
+    );
+    for fam in FAMILIES {
+        let v: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| r.designs.iter().find(|d| d.phase == fam)?.cost.map(|c| c.total))
+            .collect();
+        let med = stats::median(&v).map_or("-".to_string(), |m| format!("{m:.4e}"));
+        println!("  {fam:<18} {med} ({} runs)", v.len());
     }
     let notes: usize = runs.iter().map(|r| r.notes.len()).sum();
     if notes > 0 {

@@ -10,7 +10,7 @@
 
 use crate::metrics::{Condition, SessionMetrics};
 use crate::redesign::{ControllerInfo, RedesignJob, RedesignOutcome};
-use crate::supervisor::{outside_envelope, PerformanceSupervisor, PERF_WINDOW_S};
+use crate::supervisor::{PerformanceSupervisor, PERF_WINDOW_S};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -19,7 +19,7 @@ use std::sync::Arc;
 use washout_core::runtime::ControllerRuntime;
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::{Actuator, InclinedPendulum, State};
-use washout_sim::sampled::Supervisor;
+use washout_sim::sampled::{Supervisor, ThetaMean};
 
 /// How the cart is driven from the page.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -172,6 +172,8 @@ pub struct Session {
     metrics: SessionMetrics,
     notices: Vec<Notice>,
     perf: PerformanceSupervisor,
+    /// The running mean θ̄ the supervisors judge θ against (α is unknown to the system).
+    theta_mean: ThetaMean,
 }
 
 impl Session {
@@ -215,6 +217,7 @@ impl Session {
             metrics: SessionMetrics::new(2.0, cfg.h),
             notices: Vec::new(),
             perf: PerformanceSupervisor::new(cfg.h),
+            theta_mean: ThetaMean::new(cfg.h, cfg.supervisor.mean_time_constant),
             cfg,
         };
         if s.driver == Driver::Simulated {
@@ -308,6 +311,7 @@ impl Session {
             ActuatorKind::Servo => 0.0,
         };
         self.fallen = None;
+        self.theta_mean = ThetaMean::new(self.cfg.h, self.cfg.supervisor.mean_time_constant);
         self.waiting = self.driver == Driver::Human;
         self.operator = (self.driver == Driver::Simulated).then(|| {
             let seed = self.cfg.seed.wrapping_mul(1_000_003).wrapping_add(self.trial as u64);
@@ -464,14 +468,15 @@ impl Session {
             },
         };
         let (mut u, mut gain, mut ctrl_id) = (0.0, 0.0, 0);
+        let theta_dev = self.theta_mean.deviation(s[2]);
         if let Some(a) = self.active.as_mut() {
             let sup = &self.cfg.supervisor;
-            if a.rt.support() && outside_envelope(sup, phi, s[0]) {
+            if a.rt.support() && sup.outside(theta_dev, s[0]) {
                 a.rt.set_support(false);
                 self.support = false;
                 self.notices.push(Notice::Warn(format!(
-                    "supervisor: support faded out at t = {t:.1} s (|θ − α| = {:.2} rad, |x| = {:.2} m)",
-                    phi.abs(),
+                    "supervisor: support faded out at t = {t:.1} s (|θ − θ̄| = {:.2} rad against its running mean, |x| = {:.2} m)",
+                    theta_dev.abs(),
                     s[0].abs()
                 )));
             }
@@ -509,7 +514,7 @@ impl Session {
             _ => None,
         };
         self.metrics.push(self.trial, t, cond, phi, v, u);
-        self.watch_performance(cond, phi, t);
+        self.watch_performance(cond, theta_dev, t);
         self.f_applied = v + u;
         self.s = self.plant.step(&s, self.f_applied, h, self.cfg.substeps);
         self.k += 1;
@@ -545,15 +550,18 @@ impl Session {
     }
 
     /// Feeds the performance supervisor; fades the support out when it trips.
-    fn watch_performance(&mut self, cond: Option<Condition>, phi: f64, t: f64) {
+    fn watch_performance(&mut self, cond: Option<Condition>, theta_dev: f64, t: f64) {
+        if cond == Some(Condition::Manual) {
+            self.perf.push_manual(theta_dev);
+        }
         let Some(Condition::Supported(id)) = cond else {
             self.perf.clear();
             return;
         };
-        let Some(rms) = self.perf.push(phi, self.k) else {
+        let Some(rms) = self.perf.push(theta_dev, self.k) else {
             return;
         };
-        let Some((manual, secs)) = self.metrics.manual_rms() else {
+        let Some((manual, secs)) = self.perf.manual_rms() else {
             return;
         };
         if PerformanceSupervisor::trips(rms, manual, secs) {
@@ -563,7 +571,7 @@ impl Session {
             self.support = false;
             self.perf.clear();
             self.notices.push(Notice::Warn(format!(
-                "performance supervisor: with controller #{id}, RMS(θ − α) over the last {PERF_WINDOW_S:.0} s \
+                "performance supervisor: with controller #{id}, RMS(θ − θ̄) over the last {PERF_WINDOW_S:.0} s \
                  is {rms:.4} rad, {:.1}× manual control's {manual:.4} rad: support faded out at t = {t:.1} s. \
                  Record again (support off, or on with care) and identify and redesign",
                 rms / manual

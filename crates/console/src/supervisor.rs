@@ -1,14 +1,16 @@
 //! The supervisors of the support (docs/experiment.md: a design must be checked before it is applied,
-//! and the loop still needs a supervisor that fades u out when things go wrong):
+//! and the loop still needs a supervisor that fades u out when things go wrong). Both see only
+//! what the system measures — θ and x — never the incline α, which is unknown by the paper's
+//! premise: θ is judged against its own running mean θ̄ ([`washout_sim::sampled::ThetaMean`]).
 //!
-//! * the **envelope**: |θ − α| or |x| beyond the limits of [`Supervisor`] (the experiment's);
-//! * the **performance supervisor**: with full support, RMS(θ − α) over the last
+//! * the **envelope**: |θ − θ̄| or |x| beyond the limits of [`washout_sim::sampled::Supervisor`]
+//!   (the experiment's);
+//! * the **performance supervisor**: with full support, RMS(θ − θ̄) over the last
 //!   [`PERF_WINDOW_S`] against manual control's in the same session; above [`PERF_RATIO`] times
 //!   it the support goes. A design that passed every check on the identified model can still
 //!   make the real loop worse (model error the checks cannot see); this catches it.
 
 use std::collections::VecDeque;
-use washout_sim::sampled::Supervisor;
 
 /// Window of the performance supervisor (s).
 pub const PERF_WINDOW_S: f64 = 10.0;
@@ -19,17 +21,16 @@ pub const PERF_MIN_MANUAL_S: f64 = 10.0;
 /// The comparison runs every this many samples (0.5 s at 20 ms).
 const EVERY: u64 = 25;
 
-/// Is the loop outside the safe envelope?
-pub fn outside_envelope(sup: &Supervisor, phi: f64, x: f64) -> bool {
-    phi.abs() > sup.theta_limit || x.abs() > sup.x_limit
-}
-
-/// A sliding window of (θ − α)² while the support is fully on.
+/// A sliding window of (θ − θ̄)² while the support is fully on, and the same deviation's
+/// mean square under manual control (the reference).
 #[derive(Debug, Clone)]
 pub struct PerformanceSupervisor {
     window: VecDeque<f64>,
     sum: f64,
     n: usize,
+    h: f64,
+    manual_sum: f64,
+    manual_n: u64,
 }
 
 impl PerformanceSupervisor {
@@ -40,7 +41,28 @@ impl PerformanceSupervisor {
             window: VecDeque::with_capacity(n + 1),
             sum: 0.0,
             n,
+            h,
+            manual_sum: 0.0,
+            manual_n: 0,
         }
+    }
+
+    /// Adds a sample of manual control (support off) to the reference.
+    pub fn push_manual(&mut self, theta_dev: f64) {
+        if theta_dev.is_finite() {
+            self.manual_sum += theta_dev * theta_dev;
+            self.manual_n += 1;
+        }
+    }
+
+    /// RMS(θ − θ̄) of manual control so far and the seconds it covers.
+    pub fn manual_rms(&self) -> Option<(f64, f64)> {
+        (self.manual_n > 0).then(|| {
+            (
+                (self.manual_sum / self.manual_n as f64).sqrt(),
+                self.manual_n as f64 * self.h,
+            )
+        })
     }
 
     /// Forgets the window (support not fully on, a reset, a trip).
@@ -82,6 +104,12 @@ mod tests {
             }
         }
         assert!((last.unwrap() - 0.02).abs() < 1e-12, "{last:?}");
+        assert_eq!(p.manual_rms(), None, "no manual reference yet");
+        for _ in 0..1000 {
+            p.push_manual(0.03);
+        }
+        let (rms, secs) = p.manual_rms().unwrap();
+        assert!((rms - 0.03).abs() < 1e-12 && (secs - 20.0).abs() < 1e-9, "{rms} {secs}");
         assert!(PerformanceSupervisor::trips(0.031, 0.02, 30.0));
         assert!(!PerformanceSupervisor::trips(0.029, 0.02, 30.0));
         assert!(

@@ -2,6 +2,8 @@
 //! random plants, and the rejections of docs/conventions.md.
 
 mod common;
+#[path = "washout/h2.rs"]
+mod h2;
 
 use common::*;
 use nalgebra::{DMatrix, DVector};

@@ -1,15 +1,25 @@
-//! The procedure of the paper's Section IV.B on the simulated experiment of Section V, one run:
+//! The procedure of the paper's Section IV.B on the simulated experiment of Section V, one run.
 //!
-//! 1. manual control only (60 s);
-//! 2. an identification record of `ident_duration` s with a small white excitation on u (the
-//!    paper: little usable data near the operating point without support), SSARX;
+//! Identification runs and scored runs are kept apart: the white excitation that closed-loop
+//! identification needs is on only in the identification runs, and every scored phase runs
+//! without it, with the same operator and the same operator noise stream (common random
+//! numbers, so that the paired ratios compare controllers, not noise draws):
+//!
+//! 1. scored: manual control only;
+//! 2. identification: manual control with the excitation (`ident_duration` s), SSARX → the
+//!    initial model;
 //! 3. the initial washout design (modal LQG that leaves the modes with |1 − λ| < 0.03 alone,
-//!    docs/experiment.md), checked before it is applied, and a supported run with excitation whose
-//!    closed-loop record feeds SSARX (without excitation u would be a linear function of past
-//!    θ, and the closed-loop data would not identify anything);
-//! 4. the redesign from the closed-loop model and a final run;
-//! 5. the comparator that shows why washout matters: the conventional observer-based
-//!    controller with the same F and L but no blocking zero, which biases u.
+//!    docs/experiment.md), checked by the acceptance policy; scored: the initial phase;
+//! 4. identification: the initial controller with the excitation (`duration` s), SSARX → the
+//!    closed-loop model with its innovation gain K and covariance Σ;
+//! 5. every controller family tuned on the closed-loop model for the same objective
+//!    J = tr E[y²] + ρ tr E[u²] (`washout_core::washout::h2`) and the same acceptance policy:
+//!    the full-order washout controller (H2 from the modal and LQR starts, or the modal design
+//!    when that is better on J), its double-blocking-zero variant, the conventional
+//!    observer-based controller (no blocking zero), the washout-filter aided controller (9),
+//!    delayed feedback (best delay); scored: each of them;
+//! 6. scored: every controller and manual control again under a ramping incline and under a
+//!    slowly oscillating one (the paper's stated future issue).
 //!
 //! Every run index has its own random streams (operator scatter, noise, excitation), so the
 //! result of a run does not depend on which thread ran it.
@@ -22,23 +32,24 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use washout_core::runtime::ControllerRuntime;
+use washout_core::washout::h2::{self, Blocking, Cost, Disturbance};
 use washout_core::washout::{
     self, acceptance, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
     WashoutDesign,
 };
 use washout_core::StateSpace;
-use washout_ident::subspace::{identify, Options};
+use washout_ident::subspace::{identify, Identified, Options};
 use washout_ident::IoData;
 
 /// Settings of the procedure (defaults: docs/experiment.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExperimentConfig {
     pub seed: u64,
-    /// Length of each evaluated phase (s).
+    /// Length of each scored phase and of the closed-loop identification run (s).
     pub duration: f64,
     /// Length of the initial identification record (s).
     pub ident_duration: f64,
-    /// White excitation added to u while identifying (N).
+    /// White excitation added to u in the identification runs only (N).
     pub excitation: f64,
     pub order: usize,
     pub past: usize,
@@ -47,9 +58,12 @@ pub struct ExperimentConfig {
     pub scatter: f64,
     /// Modes this close to z = 1 are left alone by the modal design.
     pub keep: f64,
-    /// Amplitude (rad) and period (s) of the drifting incline α(t) = α₀ + A sin(2πt/T) of the
-    /// drift phases (the paper's future work).
+    /// Amplitude (rad) and period (s) of the oscillating incline α(t) = α₀ + A sin(2πt/T).
     pub drift: (f64, f64),
+    /// Slope of the ramping incline α(t) = α₀ + c t (rad/s).
+    pub ramp: f64,
+    /// ρ of the design objective J = tr E[y²] + ρ tr E[u²] (rad² per N²).
+    pub effort_weight: f64,
     /// The operator (before the per-run scatter).
     pub operator: OperatorParams,
 }
@@ -67,22 +81,51 @@ impl Default for ExperimentConfig {
             scatter: 0.1,
             keep: 0.03,
             drift: (0.05, 60.0),
+            ramp: 0.001,
+            effort_weight: EFFORT_WEIGHT,
             operator: OperatorParams::default(),
         }
     }
 }
 
-/// One evaluated phase of a run.
+/// The default ρ of the design objective (docs/experiment.md).
+pub const EFFORT_WEIGHT: f64 = 0.01;
+
+/// One scored phase of a run (no excitation).
 #[derive(Debug, Clone)]
 pub struct Phase {
     pub name: &'static str,
     pub metrics: Metrics,
-    /// Mean operator force minus that of manual control (N).
+    /// Mean operator force minus that of manual control under the same incline (N).
     pub mean_v_shift: f64,
     /// |K(1)| of the applied controller, and the distance of its slowest pole from z = 1.
     pub k1_residual: Option<f64>,
     pub slowest_pole_distance: Option<f64>,
+    /// The excitation on u in this phase (N): 0 for every scored phase.
+    pub excitation: f64,
     pub result: RunResult,
+}
+
+/// One identification run (with excitation; not scored).
+#[derive(Debug, Clone)]
+pub struct IdentificationRun {
+    pub name: &'static str,
+    pub duration: f64,
+    pub excitation: f64,
+    /// Samples given to SSARX.
+    pub samples: usize,
+    pub metrics: Metrics,
+}
+
+/// A controller family's design on the closed-loop model: its J, and how it was obtained.
+#[derive(Debug, Clone)]
+pub struct DesignReport {
+    /// The phase the controller is scored in.
+    pub phase: &'static str,
+    /// J on the closed-loop model, with its output and effort parts.
+    pub cost: Option<Cost>,
+    /// What was designed (method, start, delay, …) or why nothing was.
+    pub detail: String,
 }
 
 /// A whole run of the procedure.
@@ -90,6 +133,8 @@ pub struct Phase {
 pub struct RunOutcome {
     pub index: usize,
     pub phases: Vec<Phase>,
+    pub identification: Vec<IdentificationRun>,
+    pub designs: Vec<DesignReport>,
     /// What happened that a reader should know (designs weakened, phases skipped).
     pub notes: Vec<String>,
     /// Poles of the identified models and of the applied controllers, labelled.
@@ -97,7 +142,11 @@ pub struct RunOutcome {
 }
 
 fn record(r: &RunResult, from: usize, dt: f64) -> Option<IoData> {
-    let n = r.trace.t.len().checked_sub(from)?;
+    record_range(r, from, r.trace.t.len(), dt)
+}
+
+fn record_range(r: &RunResult, from: usize, to: usize, dt: f64) -> Option<IoData> {
+    let n = to.min(r.trace.t.len()).checked_sub(from)?;
     IoData::new(
         DMatrix::from_fn(n, 1, |k, _| r.trace.u[from + k]),
         DMatrix::from_fn(n, 1, |k, _| r.trace.theta[from + k]),
@@ -224,12 +273,12 @@ pub fn run_procedure(cfg: &ExperimentConfig, index: usize) -> RunOutcome {
     let mut out = RunOutcome {
         index,
         phases: Vec::new(),
+        identification: Vec::new(),
+        designs: Vec::new(),
         notes: Vec::new(),
         models: Vec::new(),
     };
-    if let Some(models) = procedure(cfg, index, &mut out.phases, &mut out.notes) {
-        out.models = models;
-    }
+    procedure(cfg, index, &mut out);
     out
 }
 
@@ -241,9 +290,9 @@ fn identified(
     opts: &Options,
     what: &str,
     notes: &mut Vec<String>,
-) -> Option<StateSpace> {
+) -> Option<Identified> {
     match identify(&[record(r, from, h)?], opts) {
-        Ok(id) => Some(id.model),
+        Ok(id) => Some(id),
         Err(e) => {
             notes.push(format!("{what} identification failed: {e}"));
             None
@@ -251,14 +300,178 @@ fn identified(
     }
 }
 
-/// The procedure; stops early (returning `None`) when an identification or a design fails,
-/// with the phases run so far and a note saying why.
-fn procedure(
+/// BFGS iterations per start of the H2 designs in the experiment.
+pub const H2_ITERATIONS: usize = 25;
+
+/// Delays tried for delayed feedback control (samples).
+pub const DELAYS: [usize; 4] = [1, 2, 5, 10];
+
+/// The inclines of the scored phases: constant, ramping, oscillating; the phase-name suffix
+/// and the operator stream of each (the same for every controller under one incline).
+const SCENARIOS: [(&str, u64); 3] = [("", 100), ("_ramp", 200), ("_drift", 300)];
+
+/// The controller families scored after the closed-loop identification, in table order.
+pub const FAMILIES: [&str; 5] = [
+    "tuned",
+    "double_zero",
+    "conventional",
+    "washout_filter",
+    "delayed_feedback",
+];
+
+/// The controllers tuned on the closed-loop model `id` for J and the policy; each family's
+/// design report. `modal` is the checked modal design (the start of the H2 designs).
+fn tuned_family(
     cfg: &ExperimentConfig,
-    index: usize,
-    phases: &mut Vec<Phase>,
+    id: &Identified,
+    modal: Option<&WashoutDesign>,
+    validation: &[(String, StateSpace)],
     notes: &mut Vec<String>,
-) -> Option<Vec<(String, Vec<washout_core::C64>)>> {
+) -> (Vec<(&'static str, StateSpace)>, Vec<DesignReport>) {
+    let model = &id.model;
+    let dist = Disturbance {
+        k: id.k.clone(),
+        noise_cov: id.noise_cov.clone(),
+    };
+    let rho = cfg.effort_weight;
+    let pol = policy();
+    let mut starts = Vec::new();
+    if let Some(d) = modal {
+        starts.push(h2::Start {
+            name: "modal".into(),
+            f: d.f.clone(),
+            l: d.l.clone(),
+        });
+    }
+    match h2::lqr_start(model, &dist, rho) {
+        Ok(s) => starts.push(s),
+        Err(e) => notes.push(format!("LQR start: {e}")),
+    }
+    let mut controllers = Vec::new();
+    let mut reports = Vec::new();
+    let mut report =
+        |phase: &'static str, got: Result<(StateSpace, Cost, String), String>, ctrls: &mut Vec<_>| match got {
+            Ok((k, cost, detail)) => {
+                ctrls.push((phase, k));
+                reports.push(DesignReport {
+                    phase,
+                    cost: Some(cost),
+                    detail,
+                });
+            }
+            Err(why) => {
+                notes.push(format!("{phase}: no design passed the checks: {why}"));
+                reports.push(DesignReport {
+                    phase,
+                    cost: None,
+                    detail: why,
+                });
+            }
+        };
+    let spec = |b: Blocking| {
+        h2::Spec::new(rho, b)
+            .with_policy(pol.clone())
+            .with_validation(validation.to_vec())
+            .with_iterations(H2_ITERATIONS)
+    };
+    let rules = washout::baselines::Rules {
+        policy: pol.clone(),
+        validation: validation.to_vec(),
+    };
+    // The full-order washout controller: H2, or the modal design if that is better on J.
+    let modal_cost = modal.and_then(|d| h2::loop_cost(model, &dist, rho, &d.controller).ok());
+    let tuned = match (h2::design(model, &dist, &spec(Blocking::Single), &starts), modal) {
+        (Ok(d), _) if modal_cost.is_none_or(|m| d.cost.total < m.total) => Ok((
+            d.controller,
+            d.cost,
+            format!(
+                "H2 from the {} start (J {:.4e}; modal design J {})",
+                d.start,
+                d.cost.total,
+                modal_cost.map_or("-".into(), |m| format!("{:.4e}", m.total))
+            ),
+        )),
+        (_, Some(m)) => match modal_cost {
+            Some(c) => Ok((
+                m.controller.clone(),
+                c,
+                format!("modal design (J {:.4e}), not improved by H2", c.total),
+            )),
+            None => Err("the modal design's J could not be evaluated".to_string()),
+        },
+        (Err(e), None) => Err(e.to_string()),
+        (Ok(_), None) => Err("unreachable".to_string()),
+    };
+    report("tuned", tuned, &mut controllers);
+    // The double zero amplifies high frequencies more for the same (F, L) (Q₁ ~ (I − A)⁻²):
+    // its starts are the modal designs with the state weight cut until one passes the rules.
+    let mut double_starts = starts.clone();
+    if let Ok(prob) = h2::Problem::new(model, &dist, rho, Blocking::Double) {
+        let ds = spec(Blocking::Double);
+        for k in 0..9 {
+            let q = 3f64.powi(-k);
+            let Ok(d) = modal_design(model, q, cfg.keep, OBSERVER_R) else {
+                continue;
+            };
+            let ok = prob.assess(&d.f, &d.l, &ds.policy).is_ok_and(|(c, _, v)| {
+                v.accepted() && washout_core::washout::acceptance::unstable_on(&ds.validation, &c).is_none()
+            });
+            if ok {
+                double_starts.push(h2::Start {
+                    name: format!("modal, state weight {q:.3}"),
+                    f: d.f,
+                    l: d.l,
+                });
+                break;
+            }
+        }
+    }
+    for (phase, blocking) in [("double_zero", Blocking::Double), ("conventional", Blocking::None)] {
+        let st = if blocking == Blocking::Double {
+            &double_starts
+        } else {
+            &starts
+        };
+        let got = h2::design(model, &dist, &spec(blocking), st)
+            .map(|d| {
+                let detail = format!("H2 {} from the {} start", blocking.name(), d.start);
+                (d.controller, d.cost, detail)
+            })
+            .map_err(|e| e.to_string());
+        report(phase, got, &mut controllers);
+    }
+    let wf = washout::baselines::design_washout_filter_h2(model, &dist, rho, &rules)
+        .map(|b| {
+            (
+                b.controller,
+                b.cost,
+                "washout-filter aided controller (9), J by Nelder-Mead".to_string(),
+            )
+        })
+        .map_err(|e| e.to_string());
+    report("washout_filter", wf, &mut controllers);
+    let mut dfc: Option<(StateSpace, Cost, String)> = None;
+    let mut dfc_err = String::new();
+    for d in DELAYS {
+        match washout::baselines::design_delayed_feedback_h2(model, &dist, rho, &rules, d) {
+            Ok(b) if dfc.as_ref().is_none_or(|x| b.cost.total < x.1.total) => {
+                dfc = Some((
+                    b.controller,
+                    b.cost,
+                    format!("delayed feedback K'(z^-{d} - 1), best of delays {DELAYS:?}"),
+                ))
+            }
+            Ok(_) => {}
+            Err(e) => dfc_err = format!("delay {d}: {e}"),
+        }
+    }
+    report("delayed_feedback", dfc.ok_or(dfc_err), &mut controllers);
+    (controllers, reports)
+}
+
+/// The procedure; stops early when an identification or a design fails, with the phases run
+/// so far and a note saying why.
+fn procedure(cfg: &ExperimentConfig, index: usize, out: &mut RunOutcome) -> Option<()> {
     let plant = InclinedPendulum::default();
     let h = 0.02;
     let alpha = plant.params.alpha;
@@ -274,7 +487,7 @@ fn procedure(
             plant.holding_force(),
             ChaCha8Rng::seed_from_u64(base + 1 + k),
         );
-        let mut rt = ctrl.map(|c| ControllerRuntime::new(c, 1.0).expect("designs on sampled models are discrete"));
+        let mut rt = ctrl.and_then(|c| ControllerRuntime::new(c, 1.0).ok());
         let rc = RunConfig {
             duration: dur,
             excitation_std: exc,
@@ -282,6 +495,13 @@ fn procedure(
             ..Default::default()
         };
         run(&plant, &mut op, rt.as_mut(), &rc, 0.01, incline)
+    };
+    let (amp, period) = cfg.drift;
+    let slope = cfg.ramp;
+    let incline = move |which: &str, t: f64| match which {
+        "_ramp" => alpha + slope * t,
+        "_drift" => alpha + amp * (2.0 * std::f64::consts::PI * t / period).sin(),
+        _ => alpha,
     };
     let fixed = |_: f64| alpha;
     let evaluate = |name: &'static str, r: RunResult, design: Option<&StateSpace>, manual_v: f64| {
@@ -303,76 +523,116 @@ fn procedure(
             metrics: m,
             k1_residual: k1,
             slowest_pole_distance: slow,
+            excitation: 0.0,
             result: r,
         }
     };
-    let manual = sim(0, None, cfg.duration, 0.0, &fixed);
-    let manual_v = metrics(&manual, h, 10.0).mean_v;
-    phases.push(evaluate("manual", manual, None, manual_v));
     let opts = Options {
         order: Some(cfg.order),
         past: Some(cfg.past),
         future: Some(cfg.future),
         ..Default::default()
     };
-    let ident_run = sim(1, None, cfg.ident_duration, cfg.excitation, &fixed);
-    let model0 = identified(&ident_run, 0, h, &opts, "initial", notes)?;
-    let d0 = checked_design(&model0, cfg.keep, notes, "initial")?;
-    let initial = sim(2, Some(&d0.controller), cfg.duration, cfg.excitation, &fixed);
-    let model1 = identified(&initial, 100, h, &opts, "closed-loop", notes);
-    phases.push(evaluate("initial", initial, Some(&d0.controller), manual_v));
-    let model1 = model1?;
-    let d1 = checked_design(&model1, cfg.keep, notes, "tuned")?;
-    let tuned = sim(3, Some(&d1.controller), cfg.duration, 0.0, &fixed);
-    phases.push(evaluate("tuned", tuned, Some(&d1.controller), manual_v));
-    let kc = conventional(&model1, &d1.f, &d1.l).ok();
-    // Baselines from the related work, tuned on the same closed-loop model: the washout-filter
-    // aided controller (9) and delayed feedback control K′(z⁻ᵈ − 1) (best of d = 2, 5, 10).
-    let wf = washout::baselines::design_washout_filter(&model1)
-        .ok()
-        .filter(|b| b.stabilizing)
-        .map(|b| b.controller);
-    let dfc = [2usize, 5, 10]
-        .iter()
-        .filter_map(|&d| washout::baselines::design_delayed_feedback(&model1, d).ok())
-        .filter(|b| b.stabilizing)
-        .min_by(|a, b| a.objective.total_cmp(&b.objective))
-        .map(|b| b.controller);
-    let comparators = [
-        ("conventional", &kc),
-        ("washout_filter", &wf),
-        ("delayed_feedback", &dfc),
-    ];
-    for (k, (name, ctrl)) in comparators.into_iter().enumerate() {
-        match ctrl {
-            Some(c) => {
-                let r = sim(4 + k as u64, Some(c), cfg.duration, 0.0, &fixed);
-                phases.push(evaluate(name, r, Some(c), manual_v));
-            }
-            None => notes.push(format!("{name}: no stabilizing design on the closed-loop model")),
-        }
+    // Manual control under each incline (the reference of the mean-v shifts).
+    let mut manual_v = Vec::new();
+    for (suffix, k) in SCENARIOS {
+        let r = sim(k, None, cfg.duration, 0.0, &|t| incline(suffix, t));
+        let v = metrics(&r, h, 10.0).mean_v;
+        manual_v.push(v);
+        out.phases.push(evaluate(phase_name("manual", suffix), r, None, v));
     }
-    // The drifting incline: manual, tuned washout and conventional, with the same operator.
-    let (amp, period) = cfg.drift;
-    let drift = move |t: f64| alpha + amp * (2.0 * std::f64::consts::PI * t / period).sin();
-    let manual_d = sim(10, None, cfg.duration, 0.0, &drift);
-    let manual_dv = metrics(&manual_d, h, 10.0).mean_v;
-    phases.push(evaluate("manual_drift", manual_d, None, manual_dv));
-    let drifting = [
-        ("tuned_drift", Some(&d1.controller)),
-        ("conventional_drift", kc.as_ref()),
-    ];
-    for (k, (name, ctrl)) in drifting.into_iter().enumerate() {
-        if let Some(c) = ctrl {
-            let r = sim(11 + k as u64, Some(c), cfg.duration, 0.0, &drift);
-            phases.push(evaluate(name, r, Some(c), manual_dv));
+    let ident_run = sim(1, None, cfg.ident_duration, cfg.excitation, &fixed);
+    out.identification.push(IdentificationRun {
+        name: "initial",
+        duration: cfg.ident_duration,
+        excitation: cfg.excitation,
+        samples: ident_run.trace.t.len(),
+        metrics: metrics(&ident_run, h, 0.0),
+    });
+    let model0 = identified(&ident_run, 0, h, &opts, "initial", &mut out.notes)?;
+    let d0 = checked_design(&model0.model, cfg.keep, &mut out.notes, "initial")?;
+    let closed = sim(2, Some(&d0.controller), cfg.duration, cfg.excitation, &fixed);
+    out.identification.push(IdentificationRun {
+        name: "closed_loop",
+        duration: cfg.duration,
+        excitation: cfg.excitation,
+        samples: closed.trace.t.len().saturating_sub(100),
+        metrics: metrics(&closed, h, 10.0),
+    });
+    let model1 = identified(&closed, 100, h, &opts, "closed-loop", &mut out.notes);
+    // Validation models: SSARX on each half of the closed-loop record. Every controller family
+    // must also be stable with both (a design that only the full model supports is fragile).
+    let mid = (100 + closed.trace.t.len()) / 2;
+    let validation: Vec<(String, StateSpace)> = [("first", 100, mid), ("second", mid, closed.trace.t.len())]
+        .into_iter()
+        .filter_map(|(name, a, b)| {
+            let rec = record_range(&closed, a, b, h)?;
+            identify(&[rec], &opts)
+                .ok()
+                .map(|id| (format!("{name} half of the closed-loop record"), id.model))
+        })
+        .collect();
+    let mut controllers: Vec<(&'static str, StateSpace)> = vec![("initial", d0.controller.clone())];
+    let mut tuned_ctrl = None;
+    if let Some(model1) = &model1 {
+        let modal = checked_design(&model1.model, cfg.keep, &mut out.notes, "tuned (modal)");
+        let (family, reports) = tuned_family(cfg, model1, modal.as_ref(), &validation, &mut out.notes);
+        tuned_ctrl = family.iter().find(|(n, _)| *n == "tuned").map(|(_, k)| k.clone());
+        controllers.extend(family);
+        out.designs = reports;
+    }
+    for ((suffix, k), v) in SCENARIOS.into_iter().zip(&manual_v) {
+        for (name, ctrl) in &controllers {
+            let r = sim(k, Some(ctrl), cfg.duration, 0.0, &|t| incline(suffix, t));
+            out.phases.push(evaluate(phase_name(name, suffix), r, Some(ctrl), *v));
         }
     }
     let poles = |s: &StateSpace| s.poles().unwrap_or_default();
-    Some(vec![
-        ("initial model".to_string(), poles(&model0)),
-        ("closed-loop model".to_string(), poles(&model1)),
-        ("initial controller".to_string(), poles(&d0.controller)),
-        ("tuned controller".to_string(), poles(&d1.controller)),
-    ])
+    out.models.push(("initial model".to_string(), poles(&model0.model)));
+    if let Some(m) = &model1 {
+        out.models.push(("closed-loop model".to_string(), poles(&m.model)));
+    }
+    out.models
+        .push(("initial controller".to_string(), poles(&d0.controller)));
+    if let Some(k) = &tuned_ctrl {
+        out.models.push(("tuned controller".to_string(), poles(k)));
+    }
+    Some(())
+}
+
+/// `base` + `suffix` as a phase name of static lifetime (the names of [`phase_names`]).
+fn phase_name(base: &str, suffix: &str) -> &'static str {
+    phase_names()
+        .into_iter()
+        .find(|n| n.strip_prefix(base) == Some(suffix))
+        .unwrap_or("unknown")
+}
+
+/// Every scored phase name, in table order: per incline (constant, ramp, oscillating) manual
+/// control, the initial controller and the families of [`FAMILIES`].
+pub fn phase_names() -> Vec<&'static str> {
+    const NAMES: [&str; 21] = [
+        "manual",
+        "initial",
+        "tuned",
+        "double_zero",
+        "conventional",
+        "washout_filter",
+        "delayed_feedback",
+        "manual_ramp",
+        "initial_ramp",
+        "tuned_ramp",
+        "double_zero_ramp",
+        "conventional_ramp",
+        "washout_filter_ramp",
+        "delayed_feedback_ramp",
+        "manual_drift",
+        "initial_drift",
+        "tuned_drift",
+        "double_zero_drift",
+        "conventional_drift",
+        "washout_filter_drift",
+        "delayed_feedback_drift",
+    ];
+    NAMES.to_vec()
 }

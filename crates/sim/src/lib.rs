@@ -11,10 +11,13 @@
 //!   excitation and a supervisor; [`metrics`] — RMS(θ − α), std(v), mean u, the dominant
 //!   frequency and damping of θ;
 //! * [`experiment`] — the procedure of Section IV.B (manual → identify → initial washout →
-//!   closed-loop SSARX → tuned washout), with the conventional observer-based comparator.
+//!   closed-loop SSARX → tuned washout), with every comparator tuned for the same objective and
+//!   policy, under constant, ramping and oscillating inclines; [`stats`] — paired ratios with
+//!   bootstrap intervals, falls counted as the worst outcome.
 
 pub mod experiment;
 pub mod metrics;
 pub mod operator;
 pub mod plant;
 pub mod sampled;
+pub mod stats;

@@ -1,6 +1,7 @@
 //! The sampled loop of the experiment: plant (RK4 sub-steps, input held), operator, and an
 //! optional support controller running in real time, with an excitation added to u and a
-//! supervisor that fades the support out when the pendulum or the cart leaves a safe envelope.
+//! supervisor that fades the support out when the pendulum or the cart leaves a safe envelope
+//! (judged from the measured θ and x only: α is unknown to the system).
 //!
 //! Per sample k: the encoder reads θ(k); the operator perceives the state it sees and outputs
 //! v(k); the support controller outputs u(k) = K(z) θ (plus the excitation); the cart gets
@@ -13,13 +14,17 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use washout_core::runtime::ControllerRuntime;
 
-/// Safe envelope of the supervisor.
+/// Safe envelope of the supervisor. It sees only what the system measures: θ from the
+/// encoder and the cart position x. The incline α is unknown (the paper's premise), so θ is
+/// judged against its own running mean θ̄ ([`ThetaMean`]), not against α.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Supervisor {
-    /// |θ − α| beyond which support is faded out (rad).
+    /// |θ − θ̄| beyond which support is faded out (rad).
     pub theta_limit: f64,
     /// |x| beyond which support is faded out (m).
     pub x_limit: f64,
+    /// Time constant of the running mean θ̄ (s).
+    pub mean_time_constant: f64,
 }
 
 impl Default for Supervisor {
@@ -27,7 +32,44 @@ impl Default for Supervisor {
         Supervisor {
             theta_limit: 0.25,
             x_limit: 0.8,
+            mean_time_constant: 10.0,
         }
+    }
+}
+
+impl Supervisor {
+    /// Is the loop outside the envelope: |θ − θ̄| or |x| beyond the limits?
+    pub fn outside(&self, theta_dev: f64, x: f64) -> bool {
+        !(theta_dev.abs() <= self.theta_limit && x.abs() <= self.x_limit)
+    }
+}
+
+/// The running mean θ̄ of the measured angle: first-order low pass θ̄ ← θ̄ + (h/τ)(θ − θ̄),
+/// started at the first measurement. Near the operating point θ̄ ≈ ỹ = α, which the system can
+/// form without knowing α; a fall leaves it behind.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThetaMean {
+    mean: Option<f64>,
+    gain: f64,
+}
+
+impl ThetaMean {
+    /// For sampling time `h` and time constant `tau` (s).
+    pub fn new(h: f64, tau: f64) -> Self {
+        ThetaMean {
+            mean: None,
+            gain: (h / tau.max(h)).clamp(0.0, 1.0),
+        }
+    }
+
+    /// Adds a measurement and returns θ − θ̄ (against the mean before this sample).
+    pub fn deviation(&mut self, theta: f64) -> f64 {
+        let m = *self.mean.get_or_insert(theta);
+        let dev = theta - m;
+        if theta.is_finite() {
+            self.mean = Some(m + self.gain * dev);
+        }
+        dev
     }
 }
 
@@ -109,6 +151,7 @@ pub fn run(
     let mut s = [0.0, 0.0, pl.params.alpha + theta0, 0.0];
     let mut f_applied = pl.holding_force();
     let mut tr = Trace::default();
+    let mut theta_mean = ThetaMean::new(cfg.h, cfg.supervisor.mean_time_constant);
     let (mut fell, mut interventions, mut fell_with_support) = (None, 0usize, false);
     if let Some(rt) = support.as_deref_mut() {
         rt.set_support(true);
@@ -121,8 +164,9 @@ pub fn run(
         let v = op.step([s[0], s[1], phi, s[3], phidd]);
         let mut u = 0.0;
         let mut gain = 0.0;
+        let theta_dev = theta_mean.deviation(s[2]);
         if let Some(rt) = support.as_deref_mut() {
-            if rt.support() && (phi.abs() > cfg.supervisor.theta_limit || s[0].abs() > cfg.supervisor.x_limit) {
+            if rt.support() && cfg.supervisor.outside(theta_dev, s[0]) {
                 rt.set_support(false);
                 interventions += 1;
             }

@@ -110,6 +110,7 @@ fn supervisor_fades_out_a_destabilizing_controller() {
         supervisor: washout_sim::sampled::Supervisor {
             theta_limit: 10.0,
             x_limit: 10.0,
+            ..Default::default()
         },
         ..cfg
     };
@@ -119,4 +120,39 @@ fn supervisor_fades_out_a_destabilizing_controller() {
         "the controller was not destabilizing: {:?}",
         r.fell
     );
+}
+
+/// The supervisor's reference is the running mean of the measured θ, not α: a pendulum held
+/// still at any incline is inside the envelope, and a departure of 0.3 rad from where it has
+/// been is outside, whatever the incline.
+#[test]
+fn the_supervisor_judges_theta_against_its_running_mean_not_the_incline() {
+    use washout_sim::sampled::{Supervisor, ThetaMean};
+    let sup = Supervisor::default();
+    for alpha in [-0.3, 0.0, 0.18, 0.5] {
+        let mut m = ThetaMean::new(0.02, sup.mean_time_constant);
+        for _ in 0..2000 {
+            assert!(!sup.outside(m.deviation(alpha + 0.01), 0.0));
+        }
+        // A fall: θ runs away at 1 rad/s; the envelope trips before 0.3 rad.
+        let mut tripped_at = None;
+        for k in 1..100 {
+            let theta = alpha + 0.01 + 0.02 * k as f64;
+            if sup.outside(m.deviation(theta), 0.0) {
+                tripped_at = Some(theta - alpha - 0.01);
+                break;
+            }
+        }
+        let at = tripped_at.expect("never tripped");
+        assert!(
+            at > sup.theta_limit && at < sup.theta_limit + 0.05,
+            "alpha {alpha}: tripped at {at}"
+        );
+    }
+    // A slow ramp of the operating point (1 mrad/s) stays inside: the mean follows it.
+    let mut m = ThetaMean::new(0.02, sup.mean_time_constant);
+    for k in 0..30_000 {
+        let theta = 0.18 + 0.001 * k as f64 * 0.02;
+        assert!(!sup.outside(m.deviation(theta), 0.0), "k {k}");
+    }
 }

@@ -8,13 +8,14 @@ fn washout_removes_the_bias_the_conventional_controller_leaves() {
     let runs = monte_carlo(&cfg, 4, &|| {});
     let mut checked = 0;
     for r in &runs {
+        // Scored phases run without excitation; the identification runs with it.
+        assert!(r.phases.iter().all(|p| p.excitation == 0.0), "run {}", r.index);
+        assert_eq!(r.identification.len(), 2, "run {}: {:?}", r.index, r.notes);
+        assert!(r.identification.iter().all(|i| i.excitation == cfg.excitation));
         let get = |name: &str| r.phases.iter().find(|p| p.name == name);
-        let (Some(manual), Some(tuned), Some(conv)) = (get("manual"), get("tuned"), get("conventional")) else {
+        let (Some(manual), Some(tuned)) = (get("manual"), get("tuned")) else {
             continue;
         };
-        if manual.metrics.fell {
-            continue;
-        }
         checked += 1;
         assert!(!tuned.metrics.fell, "run {}: tuned run fell", r.index);
         assert!(
@@ -25,22 +26,24 @@ fn washout_removes_the_bias_the_conventional_controller_leaves() {
         );
         assert!(tuned.k1_residual.unwrap() < 1e-9);
         assert!(
-            tuned.metrics.rms_theta_dev < manual.metrics.rms_theta_dev,
+            manual.metrics.fell || tuned.metrics.rms_theta_dev < manual.metrics.rms_theta_dev,
             "run {}: no reduction",
             r.index
         );
-        // The conventional controller (same F, L, no blocking zero) biases u: by 10× more than
-        // washout, or so much that the cart runs to the end of the rail (the supervisor fades
-        // it out, or the run ends).
-        let biased = conv.metrics.mean_u_last30.abs() > 10.0 * tuned.metrics.mean_u_last30.abs().max(1e-4);
-        assert!(
-            biased || conv.metrics.fell || conv.metrics.interventions > 0,
-            "run {}: conventional bias {}",
-            r.index,
-            conv.metrics.mean_u_last30
-        );
+        // The conventional controller (no blocking zero, tuned for the same objective) biases
+        // u: by 10× more than washout, or so much that the cart runs to the end of the rail
+        // (the supervisor fades it out, or the run ends).
+        if let Some(conv) = get("conventional") {
+            let biased = conv.metrics.mean_u_last30.abs() > 10.0 * tuned.metrics.mean_u_last30.abs().max(1e-4);
+            assert!(
+                biased || conv.metrics.fell || conv.metrics.interventions > 0,
+                "run {}: conventional bias {}",
+                r.index,
+                conv.metrics.mean_u_last30
+            );
+        }
     }
-    assert!(checked >= 2, "only {checked} complete runs");
+    assert!(checked >= 3, "only {checked} complete runs");
 }
 
 #[test]

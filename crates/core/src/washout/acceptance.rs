@@ -137,6 +137,10 @@ pub enum Rejection {
     /// The blocking zero K(1) = 0 (K(0) = 0) does not hold to the tolerance.
     #[error("the blocking zero is not met: |K(1)| = {residual:.3e} (relative {relative:.3e}, limit {limit:.0e})")]
     BlockingResidual { residual: f64, relative: f64, limit: f64 },
+    /// The second blocking zero K′(1) = 0 of a double-zero controller
+    /// ([`super::double`]) does not hold to the tolerance.
+    #[error("the double blocking zero is not met: |K'(1)| = {slope:.3e} (relative {relative:.3e}, limit {limit:.0e})")]
+    BlockingSlope { slope: f64, relative: f64, limit: f64 },
     /// The modulus margin is below the limit.
     #[error("modulus margin {margin:.4} at {freq:.4} rad/s is below {limit}")]
     ModulusMargin { margin: f64, freq: f64, limit: f64 },
@@ -466,4 +470,20 @@ pub fn back_off(
         weight /= plan.factor;
     }
     BackedOff { design: None, attempts }
+}
+
+/// The first of `models` (other models of the same plant, e.g. identified from parts of the
+/// data) with which the closed loop of `k` is not stable, as [`Rejection::UnstableOnValidation`]
+/// (a loop that cannot even be formed counts as unstable).
+pub fn unstable_on(models: &[(String, StateSpace)], k: &StateSpace) -> Option<Rejection> {
+    models.iter().find_map(|(name, m)| {
+        let unstable = match m.closed_loop_with(k).and_then(|cl| cl.poles()) {
+            Ok(poles) => poles.into_iter().find(|p| !m.domain().is_stable_pole(*p)),
+            Err(_) => Some(C64::new(f64::NAN, f64::NAN)),
+        };
+        unstable.map(|pole| Rejection::UnstableOnValidation {
+            model: name.clone(),
+            pole,
+        })
+    })
 }

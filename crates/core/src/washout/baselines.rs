@@ -174,3 +174,178 @@ pub fn design_delayed_feedback(plant: &StateSpace, delay: usize) -> Result<Basel
         .collect();
     tune(plant, r * m, &build, &starts)
 }
+
+/// A baseline tuned for the H2 objective of [`super::h2`] (the same J = tr E[y yᵀ] +
+/// ρ tr E[u uᵀ] as the full-order design) inside an acceptance policy.
+#[derive(Debug, Clone)]
+pub struct H2Baseline {
+    pub controller: StateSpace,
+    pub cost: super::h2::Cost,
+    /// Evaluations of J, and how many of them the policy was asked about.
+    pub evaluations: usize,
+    pub policy_checks: usize,
+}
+
+/// The rules every tuned baseline must pass: an acceptance policy, and closed-loop stability
+/// with other models of the same plant ([`super::acceptance::unstable_on`]).
+#[derive(Debug, Clone, Default)]
+pub struct Rules {
+    pub policy: super::acceptance::Policy,
+    pub validation: Vec<(String, StateSpace)>,
+}
+
+/// Does the controller pass the rules on `plant` (diagnostics without known gains)?
+fn admissible(plant: &StateSpace, k: &StateSpace, rules: &Rules) -> Result<()> {
+    let diag = super::diagnostics::diagnose(plant, k, None)?;
+    let verdict = super::acceptance::assess(plant, &diag, None, &rules.policy);
+    if let Some(r) = verdict.rejections.into_iter().next() {
+        return Err(Error::Rejected(r));
+    }
+    match super::acceptance::unstable_on(&rules.validation, k) {
+        None => Ok(()),
+        Some(r) => Err(Error::Rejected(r)),
+    }
+}
+
+/// Nelder–Mead on J from each start; the answer is the best point seen that is stable and
+/// passes `policy`. The policy (a frequency sweep) is asked only about points whose J beats
+/// the best admissible one so far, the only ones that could become the answer; a refused
+/// point counts as J = ∞ for the simplex.
+#[allow(clippy::too_many_arguments)]
+fn tune_h2(
+    plant: &StateSpace,
+    dist: &super::h2::Disturbance,
+    rho: f64,
+    rules: &Rules,
+    build: &dyn Fn(&[f64]) -> Result<StateSpace>,
+    starts: &[Vec<f64>],
+    iterations: usize,
+) -> Result<H2Baseline> {
+    use std::cell::RefCell;
+    let best: RefCell<Option<(StateSpace, super::h2::Cost)>> = RefCell::new(None);
+    let (evals, checks) = (RefCell::new(0usize), RefCell::new(0usize));
+    let first_error: RefCell<Option<Error>> = RefCell::new(None);
+    let mut f = |x: &[f64]| -> f64 {
+        *evals.borrow_mut() += 1;
+        let k = match build(x) {
+            Ok(k) => k,
+            Err(e) => {
+                first_error.borrow_mut().get_or_insert(e);
+                return f64::INFINITY;
+            }
+        };
+        let cost = match super::h2::loop_cost(plant, dist, rho, &k) {
+            Ok(c) => c,
+            Err(e) => {
+                first_error.borrow_mut().get_or_insert(e);
+                return f64::INFINITY;
+            }
+        };
+        let beats = best.borrow().as_ref().is_none_or(|(_, b)| cost.total < b.total);
+        if beats {
+            *checks.borrow_mut() += 1;
+            match admissible(plant, &k, rules) {
+                Ok(()) => *best.borrow_mut() = Some((k, cost)),
+                Err(e) => {
+                    first_error.borrow_mut().get_or_insert(e);
+                    return f64::INFINITY;
+                }
+            }
+        }
+        cost.total
+    };
+    for x0 in starts {
+        nelder_mead(&mut f, x0, 0.5, iterations);
+    }
+    let best = best.into_inner();
+    let (controller, cost) = best.ok_or_else(|| {
+        first_error
+            .into_inner()
+            .unwrap_or_else(|| Error::Invalid("no starting point".into()))
+    })?;
+    Ok(H2Baseline {
+        controller,
+        cost,
+        evaluations: evals.into_inner(),
+        policy_checks: checks.into_inner(),
+    })
+}
+
+/// The washout-filter aided controller (9) (Â = diag(a_i) in (0, 1), full Ĉ) that minimizes J
+/// within `rules`; starts: the spectral-radius design of [`design_washout_filter`] and a
+/// grid of filter poles and gains.
+pub fn design_washout_filter_h2(
+    plant: &StateSpace,
+    dist: &super::h2::Disturbance,
+    rho: f64,
+    rules: &Rules,
+) -> Result<H2Baseline> {
+    let dt = plant
+        .dt()
+        .ok_or_else(|| Error::Domain("the H2 baselines are designed in discrete time".into()))?;
+    let (r, m) = (plant.ninputs(), plant.noutputs());
+    let dom = Domain::discrete(dt)?;
+    let build = move |x: &[f64]| {
+        let a_hat = DMatrix::from_fn(m, m, |i, j| if i == j { 1.0 / (1.0 + (-x[i]).exp()) } else { 0.0 });
+        let c_hat = DMatrix::from_fn(r, m, |i, j| x[m + i * m + j]);
+        washout_filter(a_hat, c_hat, dom)
+    };
+    let g = gain_scale(plant);
+    let mut starts = Vec::new();
+    if let Ok(b) = design_washout_filter(plant) {
+        let mut x: Vec<f64> = (0..m)
+            .map(|i| {
+                let a = b.controller.a()[(i, i)].clamp(1e-9, 1.0 - 1e-9);
+                (a / (1.0 - a)).ln()
+            })
+            .collect();
+        x.extend(
+            (0..r)
+                .flat_map(|i| (0..m).map(move |j| (i, j)))
+                .map(|(i, j)| b.controller.c()[(i, j)]),
+        );
+        starts.push(x);
+    }
+    for p0 in [0.0, 3.0] {
+        for s in [-1.0, 1.0] {
+            let mut x = vec![p0; m];
+            x.extend((0..r * m).map(|i| if i % (m + 1) == 0 { s * g } else { 0.0 }));
+            starts.push(x);
+        }
+    }
+    tune_h2(plant, dist, rho, rules, &build, &starts, 100 * (m + r * m))
+}
+
+/// Delayed feedback control K′ (z^{−d} − 1) for a given delay d that minimizes J within
+/// `rules`; starts: the spectral-radius design of [`design_delayed_feedback`] and a range of
+/// gains.
+pub fn design_delayed_feedback_h2(
+    plant: &StateSpace,
+    dist: &super::h2::Disturbance,
+    rho: f64,
+    rules: &Rules,
+    delay: usize,
+) -> Result<H2Baseline> {
+    let dt = plant
+        .dt()
+        .ok_or_else(|| Error::Domain("delayed feedback control is designed in discrete time".into()))?;
+    let (r, m) = (plant.ninputs(), plant.noutputs());
+    let build = move |x: &[f64]| delayed_feedback(DMatrix::from_row_slice(r, m, x), delay, dt);
+    let g = gain_scale(plant);
+    let mut starts = Vec::new();
+    if let Ok(b) = design_delayed_feedback(plant, delay) {
+        starts.push(
+            b.controller
+                .c()
+                .columns((delay - 1) * m, m)
+                .transpose()
+                .iter()
+                .copied()
+                .collect::<Vec<f64>>(),
+        );
+    }
+    for s in [-1.0, 1.0] {
+        starts.push((0..r * m).map(|i| if i % (m + 1) == 0 { s * g } else { 0.0 }).collect());
+    }
+    tune_h2(plant, dist, rho, rules, &build, &starts, 100 * (r * m))
+}

@@ -117,10 +117,6 @@ pub fn diagnose(
     k: &StateSpace,
     gains: Option<(&DMatrix<f64>, &DMatrix<f64>)>,
 ) -> Result<Diagnostics> {
-    let dom = plant.domain();
-    let cl = plant.closed_loop_with(k)?;
-    let closed_loop_poles = cl.poles()?;
-    let closed_loop_stable = closed_loop_poles.iter().all(|&p| dom.is_stable_pole(p));
     let predicted_poles = match gains {
         Some((f, l)) => {
             let mut p = linalg::eigvals(&(plant.a() + plant.b() * f))?;
@@ -130,10 +126,37 @@ pub fn diagnose(
         }
         None => None,
     };
+    let structure = gains.map(|(f, l)| move |ac: &DMatrix<f64>| structure_residual(plant, ac, f, l));
+    diagnose_predicted(
+        plant,
+        k,
+        predicted_poles,
+        structure.as_ref().map(|s| s as StructureResidual<'_>),
+    )
+}
+
+/// The block-structure residual of a loop, from its matrix A_c ([`Diagnostics::structure_residual`]).
+pub type StructureResidual<'a> = &'a dyn Fn(&DMatrix<f64>) -> f64;
+
+/// [`diagnose`] for a controller whose loop has other predicted poles than eig(A + BF) ∪
+/// eig(A + LC) (e.g. the double-zero controller of [`super::double`], whose loop also has
+/// the FIR's poles at 0), given as `predicted`; no block-structure residual is computed
+/// unless `structure` gives it from the loop matrix A_c.
+pub fn diagnose_predicted(
+    plant: &StateSpace,
+    k: &StateSpace,
+    predicted: Option<Vec<C64>>,
+    structure: Option<StructureResidual<'_>>,
+) -> Result<Diagnostics> {
+    let predicted_poles = predicted;
+    let dom = plant.domain();
+    let cl = plant.closed_loop_with(k)?;
+    let closed_loop_poles = cl.poles()?;
+    let closed_loop_stable = closed_loop_poles.iter().all(|&p| dom.is_stable_pole(p));
     let pole_mismatch = predicted_poles
         .as_ref()
         .map(|p| linalg::pole_distance(p, &closed_loop_poles));
-    let structure_residual = gains.map(|(f, l)| structure_residual(plant, cl.a(), f, l));
+    let structure_residual = structure.map(|s| s(cl.a()));
     let pole_cluster_mismatch = predicted_poles
         .as_ref()
         .map(|p| cluster_mismatch(p, &closed_loop_poles));

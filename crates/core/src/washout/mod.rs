@@ -19,7 +19,9 @@
 pub mod acceptance;
 pub mod baselines;
 pub mod diagnostics;
+pub mod double;
 pub mod gains;
+pub mod h2;
 
 use crate::error::{Error, Result};
 use crate::linalg::{self, C64};
