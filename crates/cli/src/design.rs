@@ -19,6 +19,18 @@ pub enum Method {
     /// Move only selected modes (lightly damped or unstable ones), leave the modes near
     /// z = 1 / s = 0 where they are; targets by --zeta, or LQR/Kalman on the modal coordinates.
     Modal,
+    /// F and L that minimize var y + ρ var u in closed loop with the identified innovation
+    /// model (its `k` and `noise_cov`), inside the acceptance policy of the experiment, from the
+    /// modal and LQR starts (docs/optimal-design.md).
+    H2,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BlockingArg {
+    /// K(1) = 0 (Theorem 2).
+    Single,
+    /// K(1) = K'(1) = 0: no bias under a ramping operating point (n + m states).
+    Double,
 }
 
 #[derive(Args)]
@@ -61,6 +73,12 @@ pub struct DesignArgs {
     /// Modal: never move modes closer than this to z = 1 (s = 0).
     #[arg(long, default_value_t = 0.03)]
     pub keep: f64,
+    /// H2: the weight ρ of var u against var y.
+    #[arg(long, default_value_t = washout_sim::experiment::EFFORT_WEIGHT)]
+    pub effort_weight: f64,
+    /// H2: a single or a double steady-state blocking zero.
+    #[arg(long, value_enum, default_value_t = BlockingArg::Single)]
+    pub blocking: BlockingArg,
     /// Replace the output file if it exists.
     #[arg(long)]
     pub force: bool,
@@ -119,7 +137,7 @@ fn spec(args: &DesignArgs, plant: &washout_core::StateSpace) -> Result<DesignSpe
                 },
             }
         }
-        Method::Modal => {
+        Method::Modal | Method::H2 => {
             let select = ModeSelection {
                 keep_near_steady_state: positive(args.keep, "keep")?,
                 max_damping: args.max_damping,
@@ -161,6 +179,9 @@ fn design_named(
 
 pub fn run(args: DesignArgs) -> Result<(), Failure> {
     files::check_output(&args.output, &[&args.plant], args.force)?;
+    if args.method == Some(Method::H2) {
+        return run_h2(&args);
+    }
     let plant = files::read_model(&args.plant)?.system;
     let spec = spec(&args, &plant)?;
     let d = design_named(&plant, &spec).map_err(|(part, e)| {
@@ -193,6 +214,94 @@ pub fn run(args: DesignArgs) -> Result<(), Failure> {
     ));
     files::write_atomic(&args.output, &out.to_json())?;
     print!("{}", report::design(&plant, &d));
+    println!("wrote {}", args.output.display());
+    Ok(())
+}
+
+/// `--method h2`: the modal design (the command's modal options) and LQR with the model's
+/// predictor gain as starts, BFGS on J inside `Policy::apply` (washout_core::washout::h2).
+fn run_h2(args: &DesignArgs) -> Result<(), Failure> {
+    use washout_core::washout::h2::{self, Blocking, Disturbance};
+    let file = files::read_model(&args.plant)?;
+    let plant = file.system;
+    let rho = positive(args.effort_weight, "effort-weight")?;
+    let (Some(k), Some(noise_cov)) = (file.k, file.noise_cov) else {
+        return Err(Failure::input(format!(
+            "{}: --method h2 needs an identified model with `k` and `noise_cov` (washout identify writes them)",
+            args.plant.display()
+        )));
+    };
+    if !plant.is_discrete() {
+        return Err(Failure::input(format!(
+            "{}: --method h2 designs for discrete-time models",
+            args.plant.display()
+        )));
+    }
+    let dist = Disturbance { k, noise_cov };
+    let blocking = match args.blocking {
+        BlockingArg::Single => Blocking::Single,
+        BlockingArg::Double => Blocking::Double,
+    };
+    let policy = acceptance::Policy::apply();
+    let modal = design_named(&plant, &spec(args, &plant)?);
+    let mut starts = Vec::new();
+    let mut modal_cost = None;
+    if let Ok(d) = &modal {
+        modal_cost = h2::loop_cost(&plant, &dist, rho, &d.controller).ok();
+        starts.push(h2::Start {
+            name: "modal".into(),
+            f: d.f.clone(),
+            l: d.l.clone(),
+        });
+    }
+    if let Ok(s) = h2::lqr_start(&plant, &dist, rho) {
+        starts.push(s);
+    }
+    let spec = h2::Spec::new(rho, blocking).with_policy(policy);
+    let d = h2::design(&plant, &dist, &spec, &starts).map_err(|e| in_file(&args.plant, e))?;
+    let mut out = ModelFile::new(d.controller.clone());
+    out.f = Some(d.f.clone());
+    out.l = Some(d.l.clone());
+    out.kind = Some("washout".into());
+    out.margins = Some(MarginRecord::new(
+        &d.diagnostics.margins,
+        d.diagnostics.peak_gain,
+        Vec::new(),
+    ));
+    files::write_atomic(&args.output, &out.to_json())?;
+    let wd = washout::WashoutDesign {
+        controller: d.controller.clone(),
+        f: d.f.clone(),
+        l: d.l.clone(),
+        diagnostics: d.diagnostics.clone(),
+    };
+    print!("{}", report::design(&plant, &wd));
+    println!(
+        "H2 design ({}), rho = {rho}: J = var y + rho var u = {:.4e} (var y {:.4e}, var u {:.4e}) from the {} start",
+        blocking.name(),
+        d.cost.total,
+        d.cost.output,
+        d.cost.effort,
+        d.start
+    );
+    for s in &d.starts {
+        match (&s.start_cost, &s.cost, &s.refused) {
+            (Some(a), Some(b), _) => println!(
+                "  start {}: J {:.4e} -> {:.4e} in {} iterations",
+                s.name, a.total, b.total, s.iterations
+            ),
+            (_, _, Some(why)) => println!("  start {}: not used: {why}", s.name),
+            _ => {}
+        }
+    }
+    match (&modal, modal_cost) {
+        (Ok(_), Some(c)) => println!(
+            "modal design (the command's modal options): J = {:.4e} (var y {:.4e}, var u {:.4e})",
+            c.total, c.output, c.effort
+        ),
+        (Err((part, e)), _) => println!("modal design: {part}: {e}"),
+        _ => println!("modal design: its closed loop is not stable, J is infinite"),
+    }
     println!("wrote {}", args.output.display());
     Ok(())
 }

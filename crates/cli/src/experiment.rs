@@ -32,6 +32,9 @@ pub struct ExperimentArgs {
     /// Relative scatter of the operator's gains per run.
     #[arg(long, default_value_t = 0.1)]
     pub scatter: f64,
+    /// ρ of the design objective J = var θ + ρ var u (rad²/N²) every family is tuned for.
+    #[arg(long, default_value_t = washout_sim::experiment::EFFORT_WEIGHT)]
+    pub effort_weight: f64,
 }
 
 /// A summarized quantity of a phase.
@@ -174,9 +177,16 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
             serde_json::from_str(&text).map_err(|e| Failure::input(format!("{}: {e}", p.display())))?
         }
     };
+    if !(args.effort_weight.is_finite() && args.effort_weight >= 0.0) {
+        return Err(Failure::input(format!(
+            "--effort-weight must be >= 0, got {}",
+            args.effort_weight
+        )));
+    }
     let cfg = ExperimentConfig {
         seed: args.seed,
         scatter: args.scatter,
+        effort_weight: args.effort_weight,
         operator,
         ..Default::default()
     };

@@ -1625,3 +1625,85 @@ fn design_lqr_on_badly_scaled_cheap_and_noise_free_plants() {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// design --method h2
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn design_h2_needs_an_identified_model_and_a_valid_weight() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("k.json");
+    let r = run([
+        "design",
+        example("pendulum.json").to_str().unwrap(),
+        "--method",
+        "h2",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_error(&r, 2, &["--method h2 needs an identified model", "noise_cov"]);
+    assert!(!out.exists());
+}
+
+/// On the identified example record, H2 lowers J = var y + ρ var u below the modal design's
+/// (both printed), the written controller is a washout controller (K(1) = 0 evaluated from the
+/// file), and J recomputed from the file through the generic loop equals the printed J.
+#[test]
+fn design_h2_beats_the_modal_design_on_an_identified_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = dir.path().join("m.json");
+    let r = run([
+        "identify",
+        example("closed_loop.csv").to_str().unwrap(),
+        "--input",
+        "u",
+        "--output",
+        "y",
+        "--order",
+        "4",
+        "-o",
+        m.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{r:?}");
+    let k = dir.path().join("k.json");
+    let r = run([
+        "design",
+        m.to_str().unwrap(),
+        "--method",
+        "h2",
+        "--effort-weight",
+        "0.1",
+        "-o",
+        k.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{r:?}");
+    let j_h2 = printed_number(&r.stdout, "J = var y + rho var u =");
+    let j_modal = printed_number(&r.stdout, "modal design (the command's modal options): J =");
+    assert!(j_h2 < j_modal, "H2 {j_h2} against modal {j_modal}\n{}", r.stdout);
+    let model = read_model(&m);
+    let ctrl = read_model(&k).system;
+    let k1 = ctrl.dc_gain().unwrap();
+    assert!(k1.norm() < 1e-9 * (1.0 + ctrl.d().norm()), "K(1) = {k1}");
+    let dist = washout_core::washout::h2::Disturbance {
+        k: model.k.clone().unwrap(),
+        noise_cov: model.noise_cov.clone().unwrap(),
+    };
+    let j = washout_core::washout::h2::loop_cost(&model.system, &dist, 0.1, &ctrl).unwrap();
+    assert!(
+        (j.total - j_h2).abs() <= 1e-3 * j_h2,
+        "recomputed {} against printed {j_h2}",
+        j.total
+    );
+    let r = run([
+        "design",
+        m.to_str().unwrap(),
+        "--method",
+        "h2",
+        "--effort-weight=-1",
+        "-o",
+        k.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_error(&r, 2, &["--effort-weight"]);
+}

@@ -1,6 +1,7 @@
 //! "Identify and redesign" (Section IV.B with the user as the operator): SSARX on the recorded
 //! closed-loop data (input u with its excitation, output θ), the modal LQG washout design of the
-//! experiment, and the checks of [`washout_sim::experiment::checked_design`] before anything is
+//! experiment (on closed-loop data improved by its H2 design, `washout_core::washout::h2`, when
+//! that has the lower J on the model; the notes give both), and the checks of [`washout_sim::experiment::checked_design`] before anything is
 //! applied, plus a cross-check: the closed loop must also be stable on the models identified
 //! from each half of the recording (docs/experiment.md: checks on the identified model alone are not
 //! enough; a synthetic person for whom a design passed them and still doubled the vibration is
@@ -11,11 +12,12 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use washout_core::washout::acceptance::{Outcome, Rejection};
+use washout_core::washout::h2::{self, Disturbance};
 use washout_core::washout::{self, WashoutDesign};
 use washout_core::{StateSpace, C64};
 use washout_ident::subspace::{identify, Options};
 use washout_ident::IoData;
-use washout_sim::experiment::{attempt_notes, checked_design_by, OBSERVER_R};
+use washout_sim::experiment::{attempt_notes, checked_design_by, EFFORT_WEIGHT, OBSERVER_R};
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::InclinedPendulum;
 use washout_sim::sampled::{run, RunConfig};
@@ -272,7 +274,7 @@ impl RedesignJob {
             Ok(id) => id,
             Err(e) => return RedesignOutcome::Refused(format!("identification failed: {e}")),
         };
-        let model = id.model;
+        let model = id.model.clone();
         let mut notes = Vec::new();
         // The observer's measurement weight is a variance (rad²): scaled with the recorded
         // variance of θ, the design does not depend on how large the person's motion is (a
@@ -326,6 +328,56 @@ impl RedesignJob {
             };
             return RedesignOutcome::Refused(format!("not applied: {why}; the current controller stays"));
         };
+        // On closed-loop data (the tuned controller of Section IV.B), the H2 design of the
+        // experiment from the modal design and LQR, within the same checks and the same
+        // cross-check; applied when its J = var θ + ρ var u on the model beats the modal one's.
+        let mut d = d;
+        if self.based_on.is_some() {
+            let dist = Disturbance {
+                k: id.k.clone(),
+                noise_cov: id.noise_cov.clone(),
+            };
+            let rho = EFFORT_WEIGHT;
+            let validation: Vec<(String, StateSpace)> = halves
+                .iter()
+                .map(|(name, m)| (format!("{name} half of the recording"), m.clone()))
+                .collect();
+            let mut starts = vec![h2::Start {
+                name: "modal".into(),
+                f: d.f.clone(),
+                l: d.l.clone(),
+            }];
+            if let Ok(s) = h2::lqr_start(&model, &dist, rho) {
+                starts.push(s);
+            }
+            let spec = h2::Spec::new(rho, h2::Blocking::Single)
+                .with_policy(washout_sim::experiment::policy())
+                .with_validation(validation)
+                .with_iterations(washout_sim::experiment::H2_ITERATIONS);
+            let modal_cost = h2::loop_cost(&model, &dist, rho, &d.controller).ok();
+            match h2::design(&model, &dist, &spec, &starts) {
+                Ok(h) if modal_cost.is_none_or(|m| h.cost.total < m.total) => {
+                    notes.push(format!(
+                        "redesign: H2 design applied (J = var θ + {rho} var u on the model {:.3e}, from the {} start; the modal design's J {})",
+                        h.cost.total,
+                        h.start,
+                        modal_cost.map_or("-".into(), |m| format!("{:.3e}", m.total))
+                    ));
+                    d = WashoutDesign {
+                        controller: h.controller,
+                        f: h.f,
+                        l: h.l,
+                        diagnostics: h.diagnostics,
+                    };
+                }
+                Ok(h) => notes.push(format!(
+                    "redesign: the modal design kept (J {:.3e}; H2 {:.3e})",
+                    modal_cost.map_or(f64::NAN, |m| m.total),
+                    h.cost.total
+                )),
+                Err(e) => notes.push(format!("redesign: the modal design kept; H2: {e}")),
+            }
+        }
         let source = match self.based_on {
             Some(k) => format!("closed loop with controller #{k}"),
             None => "manual control".to_string(),

@@ -174,6 +174,8 @@ pub struct Session {
     perf: PerformanceSupervisor,
     /// The running mean θ̄ the supervisors judge θ against (α is unknown to the system).
     theta_mean: ThetaMean,
+    /// The last measured cart position (for the supervisor's look-ahead).
+    x_prev: Option<f64>,
 }
 
 impl Session {
@@ -218,6 +220,7 @@ impl Session {
             notices: Vec::new(),
             perf: PerformanceSupervisor::new(cfg.h),
             theta_mean: ThetaMean::new(cfg.h, cfg.supervisor.mean_time_constant),
+            x_prev: None,
             cfg,
         };
         if s.driver == Driver::Simulated {
@@ -312,6 +315,7 @@ impl Session {
         };
         self.fallen = None;
         self.theta_mean = ThetaMean::new(self.cfg.h, self.cfg.supervisor.mean_time_constant);
+        self.x_prev = None;
         self.waiting = self.driver == Driver::Human;
         self.operator = (self.driver == Driver::Simulated).then(|| {
             let seed = self.cfg.seed.wrapping_mul(1_000_003).wrapping_add(self.trial as u64);
@@ -469,15 +473,18 @@ impl Session {
         };
         let (mut u, mut gain, mut ctrl_id) = (0.0, 0.0, 0);
         let theta_dev = self.theta_mean.deviation(s[2]);
+        let x_ahead = self.cfg.supervisor.predicted_x(s[0], self.x_prev.unwrap_or(s[0]), h);
+        self.x_prev = Some(s[0]);
         if let Some(a) = self.active.as_mut() {
             let sup = &self.cfg.supervisor;
-            if a.rt.support() && sup.outside(theta_dev, s[0]) {
+            if a.rt.support() && sup.outside(theta_dev, x_ahead) {
                 a.rt.set_support(false);
                 self.support = false;
                 self.notices.push(Notice::Warn(format!(
-                    "supervisor: support faded out at t = {t:.1} s (|θ − θ̄| = {:.2} rad against its running mean, |x| = {:.2} m)",
+                    "supervisor: support faded out at t = {t:.1} s (|θ − θ̄| = {:.2} rad against its running mean, |x| = {:.2} m, heading for {:.2} m)",
                     theta_dev.abs(),
-                    s[0].abs()
+                    s[0].abs(),
+                    x_ahead.abs()
                 )));
             }
             u = a.rt.step(&[s[2]]).map(|u| u[0]).unwrap_or(0.0);

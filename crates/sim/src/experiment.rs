@@ -89,7 +89,7 @@ impl Default for ExperimentConfig {
 }
 
 /// The default ρ of the design objective (docs/experiment.md).
-pub const EFFORT_WEIGHT: f64 = 0.01;
+pub const EFFORT_WEIGHT: f64 = 0.1;
 
 /// One scored phase of a run (no excitation).
 #[derive(Debug, Clone)]
@@ -325,6 +325,7 @@ fn tuned_family(
     cfg: &ExperimentConfig,
     id: &Identified,
     modal: Option<&WashoutDesign>,
+    initial: Option<&StateSpace>,
     validation: &[(String, StateSpace)],
     notes: &mut Vec<String>,
 ) -> (Vec<(&'static str, StateSpace)>, Vec<DesignReport>) {
@@ -350,14 +351,10 @@ fn tuned_family(
     let mut controllers = Vec::new();
     let mut reports = Vec::new();
     let mut report =
-        |phase: &'static str, got: Result<(StateSpace, Cost, String), String>, ctrls: &mut Vec<_>| match got {
+        |phase: &'static str, got: Result<(StateSpace, Option<Cost>, String), String>, ctrls: &mut Vec<_>| match got {
             Ok((k, cost, detail)) => {
                 ctrls.push((phase, k));
-                reports.push(DesignReport {
-                    phase,
-                    cost: Some(cost),
-                    detail,
-                });
+                reports.push(DesignReport { phase, cost, detail });
             }
             Err(why) => {
                 notes.push(format!("{phase}: no design passed the checks: {why}"));
@@ -402,6 +399,16 @@ fn tuned_family(
         (Err(e), None) => Err(e.to_string()),
         (Ok(_), None) => Err("unreachable".to_string()),
     };
+    // No redesign passed: the procedure keeps the controller it has (Section IV.B: the loop
+    // of steps 2-4 goes on only "if necessary"), and says why.
+    let tuned = match (tuned, initial) {
+        (Err(why), Some(k)) => Ok((
+            k.clone(),
+            h2::loop_cost(model, &dist, rho, k).ok(),
+            format!("the initial controller, kept: no redesign passed the checks ({why})"),
+        )),
+        (t, _) => t.map(|(k, c, d)| (k, Some(c), d)),
+    };
     report("tuned", tuned, &mut controllers);
     // The double zero amplifies high frequencies more for the same (F, L) (Q₁ ~ (I − A)⁻²):
     // its starts are the modal designs with the state weight cut until one passes the rules.
@@ -438,7 +445,7 @@ fn tuned_family(
                 (d.controller, d.cost, detail)
             })
             .map_err(|e| e.to_string());
-        report(phase, got, &mut controllers);
+        report(phase, got.map(|(k, c, d)| (k, Some(c), d)), &mut controllers);
     }
     let wf = washout::baselines::design_washout_filter_h2(model, &dist, rho, &rules)
         .map(|b| {
@@ -449,7 +456,7 @@ fn tuned_family(
             )
         })
         .map_err(|e| e.to_string());
-    report("washout_filter", wf, &mut controllers);
+    report("washout_filter", wf.map(|(k, c, d)| (k, Some(c), d)), &mut controllers);
     let mut dfc: Option<(StateSpace, Cost, String)> = None;
     let mut dfc_err = String::new();
     for d in DELAYS {
@@ -465,7 +472,11 @@ fn tuned_family(
             Err(e) => dfc_err = format!("delay {d}: {e}"),
         }
     }
-    report("delayed_feedback", dfc.ok_or(dfc_err), &mut controllers);
+    report(
+        "delayed_feedback",
+        dfc.map(|(k, c, d)| (k, Some(c), d)).ok_or(dfc_err),
+        &mut controllers,
+    );
     (controllers, reports)
 }
 
@@ -575,8 +586,20 @@ fn procedure(cfg: &ExperimentConfig, index: usize, out: &mut RunOutcome) -> Opti
     let mut controllers: Vec<(&'static str, StateSpace)> = vec![("initial", d0.controller.clone())];
     let mut tuned_ctrl = None;
     if let Some(model1) = &model1 {
-        let modal = checked_design(&model1.model, cfg.keep, &mut out.notes, "tuned (modal)");
-        let (family, reports) = tuned_family(cfg, model1, modal.as_ref(), &validation, &mut out.notes);
+        let tried = checked_design_by(&model1.model, cfg.keep, OBSERVER_R, &|_| None);
+        for n in attempt_notes(&tried, "tuned (modal start)") {
+            out.notes
+                .push(n.replace("; phase skipped", "; the H2 designs start from LQR only"));
+        }
+        let modal = tried.design;
+        let (family, reports) = tuned_family(
+            cfg,
+            model1,
+            modal.as_ref(),
+            Some(&d0.controller),
+            &validation,
+            &mut out.notes,
+        );
         tuned_ctrl = family.iter().find(|(n, _)| *n == "tuned").map(|(_, k)| k.clone());
         controllers.extend(family);
         out.designs = reports;

@@ -25,6 +25,9 @@ pub struct Supervisor {
     pub x_limit: f64,
     /// Time constant of the running mean θ̄ (s).
     pub mean_time_constant: f64,
+    /// The cart limit applies to x + lookahead · ẋ, with ẋ from the last two measured
+    /// positions (s): the fade takes time, and a cart running at the rail must be caught early.
+    pub lookahead: f64,
 }
 
 impl Default for Supervisor {
@@ -33,14 +36,21 @@ impl Default for Supervisor {
             theta_limit: 0.25,
             x_limit: 0.8,
             mean_time_constant: 10.0,
+            lookahead: 0.25,
         }
     }
 }
 
 impl Supervisor {
-    /// Is the loop outside the envelope: |θ − θ̄| or |x| beyond the limits?
+    /// Is the loop outside the envelope: |θ − θ̄| or |x| beyond the limits? `x` is the
+    /// position the limit applies to ([`Supervisor::predicted_x`]).
     pub fn outside(&self, theta_dev: f64, x: f64) -> bool {
         !(theta_dev.abs() <= self.theta_limit && x.abs() <= self.x_limit)
+    }
+
+    /// x + lookahead · (x − x_prev) / h: where the cart will be if it keeps its speed.
+    pub fn predicted_x(&self, x: f64, x_prev: f64, h: f64) -> f64 {
+        x + self.lookahead * (x - x_prev) / h
     }
 }
 
@@ -152,6 +162,7 @@ pub fn run(
     let mut f_applied = pl.holding_force();
     let mut tr = Trace::default();
     let mut theta_mean = ThetaMean::new(cfg.h, cfg.supervisor.mean_time_constant);
+    let mut x_prev = s[0];
     let (mut fell, mut interventions, mut fell_with_support) = (None, 0usize, false);
     if let Some(rt) = support.as_deref_mut() {
         rt.set_support(true);
@@ -165,8 +176,10 @@ pub fn run(
         let mut u = 0.0;
         let mut gain = 0.0;
         let theta_dev = theta_mean.deviation(s[2]);
+        let x_ahead = cfg.supervisor.predicted_x(s[0], x_prev, cfg.h);
+        x_prev = s[0];
         if let Some(rt) = support.as_deref_mut() {
-            if rt.support() && cfg.supervisor.outside(theta_dev, s[0]) {
+            if rt.support() && cfg.supervisor.outside(theta_dev, x_ahead) {
                 rt.set_support(false);
                 interventions += 1;
             }

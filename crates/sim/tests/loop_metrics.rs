@@ -71,9 +71,14 @@ fn welch_finds_a_sinusoid() {
 /// what the loop tolerates) is caught by the supervisor and faded out before the pendulum falls.
 #[test]
 fn supervisor_fades_out_a_destabilizing_controller() {
+    for k in [-7.0, -8.0, -10.0, -12.0] {
+        supervised_and_not(k);
+    }
+}
+
+fn supervised_and_not(k: f64) {
     let plant = InclinedPendulum::default();
     // u = −k (y − w), w a low-pass of y (washout filter): with k < 0 it pushes θ away.
-    let k = -8.0;
     let ctrl = StateSpace::discrete(
         DMatrix::from_element(1, 1, 0.95),
         DMatrix::from_element(1, 1, 0.05),
@@ -95,8 +100,8 @@ fn supervisor_fades_out_a_destabilizing_controller() {
         ..Default::default()
     };
     let r = run(&plant, &mut op, Some(&mut rt), &cfg, 0.01, &|_| a);
-    assert!(r.interventions >= 1, "no intervention");
-    assert!(r.fell.is_none(), "fell at {:?}", r.fell);
+    assert!(r.interventions >= 1, "k {k}: no intervention");
+    assert!(r.fell.is_none(), "k {k}: fell at {:?}", r.fell);
     assert_eq!(*r.trace.gain.last().unwrap(), 0.0);
     // Without the supervisor (an envelope it never leaves) the same run falls.
     let mut rt = ControllerRuntime::new(&ctrl, 0.1).unwrap();
@@ -117,7 +122,7 @@ fn supervisor_fades_out_a_destabilizing_controller() {
     let r = run(&plant, &mut op, Some(&mut rt), &loose, 0.01, &|_| a);
     assert!(
         r.fell.is_some() && r.interventions == 0,
-        "the controller was not destabilizing: {:?}",
+        "k {k}: the controller was not destabilizing: {:?}",
         r.fell
     );
 }

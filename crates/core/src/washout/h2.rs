@@ -534,6 +534,9 @@ impl<'a> Problem<'a> {
     }
 }
 
+/// Default of [`Spec::stability_margin`]: closed-loop poles within |z| ≤ 0.999.
+pub const STABILITY_MARGIN: f64 = 1e-3;
+
 /// Settings of [`design`].
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
@@ -548,6 +551,10 @@ pub struct Spec {
     /// Other models of the same plant (e.g. identified from parts of the record) with which
     /// every iterate's closed loop must be stable too ([`acceptance::unstable_on`]).
     pub validation: Vec<(String, StateSpace)>,
+    /// Every iterate keeps A + BF and A + LC within spectral radius 1 − this: J can stay
+    /// finite while a closed-loop pole that barely affects y and u runs to the unit circle,
+    /// and such a loop is not one to apply.
+    pub stability_margin: f64,
 }
 
 impl Spec {
@@ -559,6 +566,7 @@ impl Spec {
             policy: Policy::numerical(),
             max_iterations: 200,
             validation: Vec::new(),
+            stability_margin: STABILITY_MARGIN,
         }
     }
 
@@ -706,6 +714,13 @@ fn unpack(x: &[f64], f: (usize, usize), l: (usize, usize)) -> (DMatrix<f64>, DMa
 
 /// Does (F, L) pass the policy and the validation models (with its realized controller)?
 fn admissible(prob: &Problem<'_>, f: &DMatrix<f64>, l: &DMatrix<f64>, spec: &Spec) -> Result<()> {
+    let radius = prob.radius(f, l)?;
+    if radius.is_nan() || radius > 1.0 - spec.stability_margin {
+        return Err(Error::NotStabilizing(format!(
+            "A + BF or A + LC has spectral radius {radius:.6}, beyond the design's limit {:.6}",
+            1.0 - spec.stability_margin
+        )));
+    }
     let (k, _, verdict) = prob.assess(f, l, &spec.policy)?;
     if let Some(r) = verdict.rejections.into_iter().next() {
         return Err(Error::Rejected(r));
@@ -733,28 +748,40 @@ fn descend(prob: &Problem<'_>, f0: &DMatrix<f64>, l0: &DMatrix<f64>, spec: &Spec
     let mut first_update = true;
     for _ in 0..spec.max_iterations {
         let gv = nalgebra::DVector::from_column_slice(&g);
-        let mut p = -(&h * &gv);
-        let mut slope = p.dot(&gv);
-        if slope.is_nan() || slope >= 0.0 {
-            h = DMatrix::identity(nx, nx) * scale0;
-            p = -(&h * &gv);
-            slope = p.dot(&gv);
-        }
-        if slope.is_nan() || slope >= 0.0 {
-            break;
-        }
-        let mut t = 1.0;
+        // Along the quasi-Newton direction; if no step along it is admissible (the iterate is
+        // at the boundary of the admissible set), once more along the steepest descent, with a
+        // fresh Hessian estimate.
         let mut taken = None;
-        for _ in 0..40 {
-            let xn: Vec<f64> = x.iter().zip(p.iter()).map(|(a, b)| a + t * b).collect();
-            let (fnew, lnew) = unpack(&xn, fs, ls);
-            if let Ok((cn, gfn, gln)) = prob.cost_and_gradient(&fnew, &lnew) {
-                if cn.total <= cost.total + 1e-4 * t * slope && admissible(prob, &fnew, &lnew, spec).is_ok() {
-                    taken = Some((xn, cn, pack(&gfn, &gln)));
-                    break;
-                }
+        for attempt in 0..2 {
+            if attempt == 1 {
+                h = DMatrix::identity(nx, nx) * scale0;
+                first_update = true;
             }
-            t *= 0.5;
+            let mut p = -(&h * &gv);
+            let mut slope = p.dot(&gv);
+            if slope.is_nan() || slope >= 0.0 {
+                h = DMatrix::identity(nx, nx) * scale0;
+                p = -(&h * &gv);
+                slope = p.dot(&gv);
+            }
+            if slope.is_nan() || slope >= 0.0 {
+                break;
+            }
+            let mut t = 1.0;
+            for _ in 0..40 {
+                let xn: Vec<f64> = x.iter().zip(p.iter()).map(|(a, b)| a + t * b).collect();
+                let (fnew, lnew) = unpack(&xn, fs, ls);
+                if let Ok((cn, gfn, gln)) = prob.cost_and_gradient(&fnew, &lnew) {
+                    if cn.total <= cost.total + 1e-4 * t * slope && admissible(prob, &fnew, &lnew, spec).is_ok() {
+                        taken = Some((xn, cn, pack(&gfn, &gln)));
+                        break;
+                    }
+                }
+                t *= 0.5;
+            }
+            if taken.is_some() {
+                break;
+            }
         }
         let Some((xn, cn, gn)) = taken else { break };
         iterations += 1;

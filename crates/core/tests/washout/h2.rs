@@ -307,3 +307,101 @@ fn bad_disturbance_models_are_refused_with_the_quantity() {
         .to_string();
     assert!(e.contains("spectral radius"), "{e}");
 }
+
+/// Against `tests/fixtures/h2_ref.json` (written by `tests/fixtures/gen_h2.py`: numpy/scipy,
+/// from the formulas of docs/optimal-design.md, not from this code): J of every family at the
+/// placed gains, the controllers' frequency responses (realization independent), and the
+/// scipy BFGS optimum of the single-zero J from the same start.
+#[test]
+fn costs_controllers_and_optimum_match_scipy() {
+    use super::common::json_matrix as mat;
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/h2_ref.json")).unwrap();
+    let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let mut worst = (0.0f64, 0.0f64);
+    let mut worst_interior = 0usize;
+    for (i, c) in doc["cases"].as_array().unwrap().iter().enumerate() {
+        let p = StateSpace::discrete(
+            mat(&c["a"]),
+            mat(&c["b"]),
+            mat(&c["c"]),
+            mat(&c["d"]),
+            c["dt"].as_f64().unwrap(),
+        )
+        .unwrap();
+        let dist = Disturbance {
+            k: mat(&c["k"]),
+            noise_cov: mat(&c["noise_cov"]),
+        };
+        let (f, l, rho) = (mat(&c["f"]), mat(&c["l"]), c["rho"].as_f64().unwrap());
+        let zs: Vec<C64> = c["z"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|z| C64::new(z[0].as_f64().unwrap(), z[1].as_f64().unwrap()))
+            .collect();
+        for (name, b) in [
+            ("single", Blocking::Single),
+            ("double", Blocking::Double),
+            ("none", Blocking::None),
+        ] {
+            let r = &c[name];
+            let want = r["cost"].as_f64().unwrap();
+            let prob = h2::Problem::new(&p, &dist, rho, b).unwrap();
+            let got = prob.cost(&f, &l).unwrap().total;
+            let k = prob.controller(&f, &l).unwrap();
+            let via_loop = h2::loop_cost(&p, &dist, rho, &k).unwrap().total;
+            let e = ((got - want).abs() / want).max((via_loop - want).abs() / want);
+            worst.0 = worst.0.max(e);
+            assert!(
+                e < 1e-8,
+                "case {i} {name}: J {got} / loop {via_loop} against scipy {want}"
+            );
+            assert_eq!(k.nstates() as u64, r["states"].as_u64().unwrap());
+            for (j, z) in zs.iter().enumerate() {
+                let re = mat(&r["response_re"][j]);
+                let im = mat(&r["response_im"][j]);
+                let ours = k.eval(*z).unwrap();
+                let scale = re.norm() + im.norm();
+                let diff = (ours.map(|v| v.re) - &re).norm() + (ours.map(|v| v.im) - &im).norm();
+                assert!(
+                    diff <= 1e-8 * scale.max(1e-12) || diff < 1e-12,
+                    "case {i} {name} z {z}: K differs by {diff:.2e}"
+                );
+            }
+        }
+        // The descent from the placed gains reaches scipy's BFGS optimum (or lower).
+        let opt = c["single"]["optimum"].as_f64().unwrap();
+        let spec = h2::Spec::new(rho, Blocking::Single)
+            .with_policy(acceptance::Policy::numerical())
+            .with_iterations(2000);
+        let start = h2::Start {
+            name: "placed".into(),
+            f: f.clone(),
+            l: l.clone(),
+        };
+        let d = h2::design(&p, &dist, &spec, &[start]).unwrap();
+        let rel = (d.cost.total - opt) / opt;
+        worst.1 = worst.1.max(rel);
+        println!(
+            "case {i}: ours {:.6e}, scipy BFGS {opt:.6e} ({rel:+.2e}), start {:.6e}, {} iterations",
+            d.cost.total,
+            c["single"]["cost"].as_f64().unwrap(),
+            d.starts[0].iterations
+        );
+        // Where the descent ends on the design's stability limit (a constrained optimum) it
+        // stops there; elsewhere it must reach scipy's optimum.
+        let prob = h2::Problem::new(&p, &dist, rho, Blocking::Single).unwrap();
+        let on_limit = prob.radius(&d.f, &d.l).unwrap() > 1.0 - h2::STABILITY_MARGIN - 1e-9;
+        assert!(
+            rel < 1e-3 || (on_limit && rel < 0.05),
+            "case {i}: our optimum {} against scipy's {opt} (on the stability limit: {on_limit})",
+            d.cost.total
+        );
+        worst_interior += usize::from(!on_limit && rel >= 1e-3);
+    }
+    println!(
+        "largest J difference {:.2e}, largest optimum excess {:+.2e}",
+        worst.0, worst.1
+    );
+    assert_eq!(worst_interior, 0);
+}
