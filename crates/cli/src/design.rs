@@ -257,6 +257,36 @@ fn run_h2(args: &DesignArgs) -> Result<(), Failure> {
     if let Ok(s) = h2::lqr_start(&plant, &dist, rho) {
         starts.push(s);
     }
+    // The double zero amplifies high frequencies more for the same gains (Q₁ ~ (I − A)⁻²):
+    // as in the experiment, its modal start has the state weight cut 3× until it passes.
+    if blocking == Blocking::Double {
+        let base = spec(args, &plant)?;
+        if let (Ok(prob), StateFeedbackChoice::Modal(ms)) =
+            (h2::Problem::new(&plant, &dist, rho, blocking), &base.state_feedback)
+        {
+            if let ModalTarget::Lqr { q, r } = ms.target {
+                for k in 1..9 {
+                    let weight = q * 3f64.powi(-k);
+                    let cut = DesignSpec {
+                        state_feedback: StateFeedbackChoice::Modal(ModalSpec {
+                            select: ms.select.clone(),
+                            target: ModalTarget::Lqr { q: weight, r },
+                        }),
+                        observer: base.observer.clone(),
+                    };
+                    let Ok(d) = design_named(&plant, &cut) else { continue };
+                    if prob.assess(&d.f, &d.l, &policy).is_ok_and(|(_, _, v)| v.accepted()) {
+                        starts.push(h2::Start {
+                            name: format!("modal, state weight {weight:.3}"),
+                            f: d.f,
+                            l: d.l,
+                        });
+                        break;
+                    }
+                }
+            }
+        }
+    }
     let spec = h2::Spec::new(rho, blocking).with_policy(policy);
     let d = h2::design(&plant, &dist, &spec, &starts).map_err(|e| in_file(&args.plant, e))?;
     let mut out = ModelFile::new(d.controller.clone());
@@ -296,7 +326,7 @@ fn run_h2(args: &DesignArgs) -> Result<(), Failure> {
     }
     match (&modal, modal_cost) {
         (Ok(_), Some(c)) => println!(
-            "modal design (the command's modal options): J = {:.4e} (var y {:.4e}, var u {:.4e})",
+            "modal washout design, K(1) = 0 (the command's modal options): J = {:.4e} (var y {:.4e}, var u {:.4e})",
             c.total, c.output, c.effort
         ),
         (Err((part, e)), _) => println!("modal design: {part}: {e}"),

@@ -1679,7 +1679,10 @@ fn design_h2_beats_the_modal_design_on_an_identified_model() {
     ]);
     assert_eq!(r.code, 0, "{r:?}");
     let j_h2 = printed_number(&r.stdout, "J = var y + rho var u =");
-    let j_modal = printed_number(&r.stdout, "modal design (the command's modal options): J =");
+    let j_modal = printed_number(
+        &r.stdout,
+        "modal washout design, K(1) = 0 (the command's modal options): J =",
+    );
     assert!(j_h2 < j_modal, "H2 {j_h2} against modal {j_modal}\n{}", r.stdout);
     let model = read_model(&m);
     let ctrl = read_model(&k).system;
@@ -1706,4 +1709,22 @@ fn design_h2_beats_the_modal_design_on_an_identified_model() {
         "--force",
     ]);
     assert_error(&r, 2, &["--effort-weight"]);
+    // The double zero: n + 1 states, K(1) = 0 and K(1 + d) ~ d² (evaluated from the file).
+    let k2 = dir.path().join("k2.json");
+    let r = run([
+        "design",
+        m.to_str().unwrap(),
+        "--method",
+        "h2",
+        "--blocking",
+        "double",
+        "-o",
+        k2.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{r:?}");
+    let c2 = read_model(&k2).system;
+    assert_eq!(c2.nstates(), model.system.nstates() + 1);
+    let at = |z: f64| c2.eval(C64::new(z, 0.0)).unwrap()[(0, 0)].norm();
+    let order = (at(1.0 + 2e-4) / at(1.0 + 1e-4)).log2();
+    assert!((order - 2.0).abs() < 0.05, "K(1 + d) ~ d^{order}");
 }

@@ -487,6 +487,16 @@ impl Session {
                     x_ahead.abs()
                 )));
             }
+            if a.rt.status().gain > 0.0 && sup.must_cut(theta_dev, s[0]) {
+                a.rt.set_support(false);
+                a.rt.reset();
+                self.support = false;
+                self.notices.push(Notice::Warn(format!(
+                    "supervisor: support cut at t = {t:.1} s (|θ − θ̄| = {:.2} rad, |x| = {:.2} m: a fall or the rail end is imminent)",
+                    theta_dev.abs(),
+                    s[0].abs()
+                )));
+            }
             u = a.rt.step(&[s[2]]).map(|u| u[0]).unwrap_or(0.0);
             gain = a.rt.status().gain;
             ctrl_id = a.info.id;

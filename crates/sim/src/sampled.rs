@@ -28,6 +28,11 @@ pub struct Supervisor {
     /// The cart limit applies to x + lookahead · ẋ, with ẋ from the last two measured
     /// positions (s): the fade takes time, and a cart running at the rail must be caught early.
     pub lookahead: f64,
+    /// The hard envelope: |θ − θ̄| or |x| beyond these (rad, m) cuts the support at once (no
+    /// fade), when the soft fade above has not been enough and a fall or the rail end is
+    /// imminent (the fall is at 0.6 rad from upright, the rail ends at 1 m).
+    pub cut_theta: f64,
+    pub cut_x: f64,
 }
 
 impl Default for Supervisor {
@@ -37,6 +42,8 @@ impl Default for Supervisor {
             x_limit: 0.8,
             mean_time_constant: 10.0,
             lookahead: 0.25,
+            cut_theta: 0.45,
+            cut_x: 0.92,
         }
     }
 }
@@ -46,6 +53,11 @@ impl Supervisor {
     /// position the limit applies to ([`Supervisor::predicted_x`]).
     pub fn outside(&self, theta_dev: f64, x: f64) -> bool {
         !(theta_dev.abs() <= self.theta_limit && x.abs() <= self.x_limit)
+    }
+
+    /// Is the loop outside the hard envelope (cut the support at once)?
+    pub fn must_cut(&self, theta_dev: f64, x: f64) -> bool {
+        !(theta_dev.abs() <= self.cut_theta && x.abs() <= self.cut_x)
     }
 
     /// x + lookahead · (x − x_prev) / h: where the cart will be if it keeps its speed.
@@ -182,6 +194,10 @@ pub fn run(
             if rt.support() && cfg.supervisor.outside(theta_dev, x_ahead) {
                 rt.set_support(false);
                 interventions += 1;
+            }
+            if rt.status().gain > 0.0 && cfg.supervisor.must_cut(theta_dev, s[0]) {
+                rt.set_support(false);
+                rt.reset();
             }
             u = rt.step(&[s[2]]).map(|u| u[0]).unwrap_or(0.0);
             gain = rt.status().gain;

@@ -161,3 +161,38 @@ fn the_supervisor_judges_theta_against_its_running_mean_not_the_incline() {
         assert!(!sup.outside(m.deviation(theta), 0.0), "k {k}");
     }
 }
+
+/// However violent the support, the pendulum never falls (nor the cart leaves the rail) with the
+/// support still on: the soft envelope fades it, the hard one cuts it.
+#[test]
+fn no_run_ends_with_the_support_on() {
+    let plant = InclinedPendulum::default();
+    let a = plant.params.alpha;
+    for (k, seed) in [(-20.0, 1u64), (-40.0, 2), (-80.0, 3), (25.0, 4), (60.0, 5)] {
+        let ctrl = StateSpace::discrete(
+            DMatrix::from_element(1, 1, 0.95),
+            DMatrix::from_element(1, 1, 0.05),
+            DMatrix::from_element(1, 1, k),
+            DMatrix::from_element(1, 1, -k),
+            0.02,
+        )
+        .unwrap();
+        let mut rt = ControllerRuntime::new(&ctrl, 1.0).unwrap();
+        let mut op = Operator::new(
+            OperatorParams::default(),
+            0.02,
+            plant.holding_force(),
+            ChaCha8Rng::seed_from_u64(seed),
+        );
+        let cfg = RunConfig {
+            duration: 30.0,
+            ..Default::default()
+        };
+        let r = run(&plant, &mut op, Some(&mut rt), &cfg, 0.01, &|_| a);
+        assert!(!r.fell_with_support, "k {k}: fell at {:?} with the support on", r.fell);
+        assert!(
+            r.interventions >= 1 || r.fell.is_none(),
+            "k {k}: a fall without any intervention"
+        );
+    }
+}
