@@ -228,7 +228,8 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
                     (
                         d.phase.to_string(),
                         json!({"cost": d.cost.map(|c| c.total), "output_variance": d.cost.map(|c| c.output),
-                               "effort_variance": d.cost.map(|c| c.effort), "detail": d.detail}),
+                               "effort_variance": d.cost.map(|c| c.effort), "detail": d.detail,
+                               "modal_cost": d.modal_cost.map(|c| c.total)}),
                     )
                 })
                 .collect();
@@ -527,6 +528,22 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         let med = stats::median(&v).map_or("-".to_string(), |m| format!("{m:.4e}"));
         println!("  {fam:<18} {med} ({} runs)", v.len());
     }
+    let modal: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| {
+            r.designs
+                .iter()
+                .find(|d| d.phase == "tuned")?
+                .modal_cost
+                .map(|c| c.total)
+        })
+        .collect();
+    let med = stats::median(&modal).map_or("-".to_string(), |m| format!("{m:.4e}"));
+    println!(
+        "  {:<18} {med} ({} runs; the modal washout design the tuned one was compared with)",
+        "modal",
+        modal.len()
+    );
     let notes: usize = runs.iter().map(|r| r.notes.len()).sum();
     if notes > 0 {
         println!("{notes} notes (weakened or skipped designs) in metrics.json");

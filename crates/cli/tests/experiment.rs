@@ -31,6 +31,32 @@ fn experiment_writes_metrics_traces_and_figures() {
     ] {
         assert!(runs[0]["manual"].get(key).is_some(), "missing {key}");
     }
+    // Scored phases have no excitation; the identification runs, reported apart, have it.
+    for r in runs {
+        for (name, phase) in r.as_object().unwrap() {
+            if phase.get("rms_theta_dev").is_some() {
+                assert_eq!(phase["excitation_n"], 0.0, "run {} phase {name}", r["index"]);
+            }
+        }
+        for id in ["initial", "closed_loop"] {
+            assert_eq!(r["identification"][id]["excitation_n"], 0.05, "{id}");
+        }
+        let t = &r["designs"]["tuned"];
+        assert!(t["detail"].is_string(), "{t}");
+    }
+    // Every phase of the summary says how many runs are behind it, and the paired ratios carry
+    // their interval, ordered.
+    for (name, s) in doc["summary"].as_object().unwrap() {
+        assert!(s["runs"].as_u64().is_some(), "{name}");
+    }
+    let p = &doc["paired"]["tuned/manual"]["rms_theta_dev"];
+    let (lo, med, hi) = (
+        p["ci95"][0].as_f64().unwrap(),
+        p["median"].as_f64().unwrap(),
+        p["ci95"][1].as_f64().unwrap(),
+    );
+    assert!(lo <= med && med <= hi && p["n"].as_u64().unwrap() >= 1, "{p}");
+    assert!(stdout.contains("pairs") && stdout.contains("95 % CI"), "{stdout}");
     for f in ["fig5.png", "fig5.svg", "spectra.png", "poles.svg", "trace_manual.csv"] {
         assert!(
             std::fs::metadata(dir.path().join(f))

@@ -66,6 +66,10 @@ pub fn singular_values_c(m: &DMatrix<C64>) -> Option<Vec<f64>> {
     if !m.iter().all(|v| v.re.is_finite() && v.im.is_finite()) {
         return None;
     }
+    // A 1×1 matrix (a SISO frequency response): its singular value is its modulus.
+    if m.len() == 1 {
+        return Some(vec![m[(0, 0)].norm()]);
+    }
     let mut s: Vec<f64> = m.clone().svd(false, false).singular_values.iter().copied().collect();
     s.sort_by(|a, b| b.total_cmp(a));
     Some(s)

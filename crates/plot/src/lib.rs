@@ -269,8 +269,10 @@ fn draw_poles<DB: DrawingBackend>(
             .label(s.label.clone())
             .legend(move |(x, y)| Cross::new((x + 8, y), 5, color.stroke_width(2)));
     }
+    // Upper left: discrete poles crowd near z = 1, on the right.
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font((FONT, 12))

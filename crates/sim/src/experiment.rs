@@ -126,6 +126,8 @@ pub struct DesignReport {
     pub cost: Option<Cost>,
     /// What was designed (method, start, delay, …) or why nothing was.
     pub detail: String,
+    /// For the full-order washout controller: J of the modal design it was compared with.
+    pub modal_cost: Option<Cost>,
 }
 
 /// A whole run of the procedure.
@@ -354,7 +356,12 @@ fn tuned_family(
         |phase: &'static str, got: Result<(StateSpace, Option<Cost>, String), String>, ctrls: &mut Vec<_>| match got {
             Ok((k, cost, detail)) => {
                 ctrls.push((phase, k));
-                reports.push(DesignReport { phase, cost, detail });
+                reports.push(DesignReport {
+                    phase,
+                    cost,
+                    detail,
+                    modal_cost: None,
+                });
             }
             Err(why) => {
                 notes.push(format!("{phase}: no design passed the checks: {why}"));
@@ -362,6 +369,7 @@ fn tuned_family(
                     phase,
                     cost: None,
                     detail: why,
+                    modal_cost: None,
                 });
             }
         };
@@ -477,6 +485,9 @@ fn tuned_family(
         dfc.map(|(k, c, d)| (k, Some(c), d)).ok_or(dfc_err),
         &mut controllers,
     );
+    if let Some(r) = reports.iter_mut().find(|r| r.phase == "tuned") {
+        r.modal_cost = modal_cost;
+    }
     (controllers, reports)
 }
 
