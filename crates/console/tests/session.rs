@@ -24,6 +24,7 @@ fn simulated(seed: u64) -> Session {
 
 #[test]
 fn identify_and_redesign_with_the_simulated_operator_reduces_vibration_without_bias() {
+    let mut h2_applied = 0;
     for seed in 0..4u64 {
         let mut s = simulated(seed);
         steps(&mut s, 40.0);
@@ -37,6 +38,17 @@ fn identify_and_redesign_with_the_simulated_operator_reduces_vibration_without_b
             Err(why) => panic!("seed {seed}: redesign refused: {why}"),
         };
         assert_eq!(info.id, 2);
+        // On closed-loop data the H2 design is tried; the notes say which design was applied
+        // and give both J.
+        let choice = info
+            .notes
+            .iter()
+            .find(|n| n.starts_with("redesign: H2 design applied") || n.starts_with("redesign: the modal design kept"))
+            .unwrap_or_else(|| panic!("seed {seed}: no design choice in {:?}", info.notes));
+        if choice.starts_with("redesign: H2 design applied") {
+            assert!(choice.contains("the modal design's J"), "{choice}");
+            h2_applied += 1;
+        }
         s.set_recording(false);
         steps(&mut s, 60.0);
         assert!(
@@ -61,6 +73,7 @@ fn identify_and_redesign_with_the_simulated_operator_reduces_vibration_without_b
         assert!(tuned.mean_u.abs() < 0.01, "seed {seed}: {tuned:?}");
         assert!(info.k1_residual < 1e-8);
     }
+    assert!(h2_applied >= 1, "the H2 design was never applied");
 }
 
 fn human(actuator: washout_console::ActuatorKind) -> Session {
