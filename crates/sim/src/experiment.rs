@@ -101,7 +101,7 @@ pub struct Phase {
     /// |K(1)| of the applied controller, and the distance of its slowest pole from z = 1.
     pub k1_residual: Option<f64>,
     pub slowest_pole_distance: Option<f64>,
-    /// The excitation on u in this phase (N): 0 for every scored phase.
+    /// The excitation the phase ran with (N): [`SCORED_EXCITATION`] = 0 for every scored phase.
     pub excitation: f64,
     pub result: RunResult,
 }
@@ -301,6 +301,10 @@ fn identified(
         }
     }
 }
+
+/// The excitation of every scored phase (N): none, so that all phases are scored under the
+/// same conditions (the excitation is for identification only).
+pub const SCORED_EXCITATION: f64 = 0.0;
 
 /// BFGS iterations per start of the H2 designs in the experiment.
 pub const H2_ITERATIONS: usize = 25;
@@ -526,7 +530,7 @@ fn procedure(cfg: &ExperimentConfig, index: usize, out: &mut RunOutcome) -> Opti
         _ => alpha,
     };
     let fixed = |_: f64| alpha;
-    let evaluate = |name: &'static str, r: RunResult, design: Option<&StateSpace>, manual_v: f64| {
+    let evaluate = |name: &'static str, r: RunResult, design: Option<&StateSpace>, manual_v: f64, exc: f64| {
         let m = metrics(&r, h, 10.0);
         let (k1, slow) = match design {
             Some(k) => {
@@ -545,7 +549,7 @@ fn procedure(cfg: &ExperimentConfig, index: usize, out: &mut RunOutcome) -> Opti
             metrics: m,
             k1_residual: k1,
             slowest_pole_distance: slow,
-            excitation: 0.0,
+            excitation: exc,
             result: r,
         }
     };
@@ -558,10 +562,11 @@ fn procedure(cfg: &ExperimentConfig, index: usize, out: &mut RunOutcome) -> Opti
     // Manual control under each incline (the reference of the mean-v shifts).
     let mut manual_v = Vec::new();
     for (suffix, k) in SCENARIOS {
-        let r = sim(k, None, cfg.duration, 0.0, &|t| incline(suffix, t));
+        let r = sim(k, None, cfg.duration, SCORED_EXCITATION, &|t| incline(suffix, t));
         let v = metrics(&r, h, 10.0).mean_v;
         manual_v.push(v);
-        out.phases.push(evaluate(phase_name("manual", suffix), r, None, v));
+        out.phases
+            .push(evaluate(phase_name("manual", suffix), r, None, v, SCORED_EXCITATION));
     }
     let ident_run = sim(1, None, cfg.ident_duration, cfg.excitation, &fixed);
     out.identification.push(IdentificationRun {
@@ -617,8 +622,9 @@ fn procedure(cfg: &ExperimentConfig, index: usize, out: &mut RunOutcome) -> Opti
     }
     for ((suffix, k), v) in SCENARIOS.into_iter().zip(&manual_v) {
         for (name, ctrl) in &controllers {
-            let r = sim(k, Some(ctrl), cfg.duration, 0.0, &|t| incline(suffix, t));
-            out.phases.push(evaluate(phase_name(name, suffix), r, Some(ctrl), *v));
+            let r = sim(k, Some(ctrl), cfg.duration, SCORED_EXCITATION, &|t| incline(suffix, t));
+            out.phases
+                .push(evaluate(phase_name(name, suffix), r, Some(ctrl), *v, SCORED_EXCITATION));
         }
     }
     let poles = |s: &StateSpace| s.poles().unwrap_or_default();

@@ -8,8 +8,17 @@ fn washout_removes_the_bias_the_conventional_controller_leaves() {
     let runs = monte_carlo(&cfg, 4, &|| {});
     let mut checked = 0;
     for r in &runs {
-        // Scored phases run without excitation; the identification runs with it.
+        // Scored phases run without excitation; the identification runs with it. Manual
+        // control's recorded u is then exactly zero (there is no support to add anything).
         assert!(r.phases.iter().all(|p| p.excitation == 0.0), "run {}", r.index);
+        for p in r.phases.iter().filter(|p| p.name.starts_with("manual")) {
+            assert!(
+                p.result.trace.u.iter().all(|&u| u == 0.0),
+                "run {} {}: u is not zero",
+                r.index,
+                p.name
+            );
+        }
         assert_eq!(r.identification.len(), 2, "run {}: {:?}", r.index, r.notes);
         assert!(r.identification.iter().all(|i| i.excitation == cfg.excitation));
         let get = |name: &str| r.phases.iter().find(|p| p.name == name);
