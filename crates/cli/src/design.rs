@@ -259,36 +259,33 @@ fn run_h2(args: &DesignArgs) -> Result<(), Failure> {
     }
     // The double zero amplifies high frequencies more for the same gains (Q₁ ~ (I − A)⁻²):
     // as in the experiment, its modal start has the state weight cut 3× until it passes.
+    let h2_spec = h2::Spec::new(rho, blocking).with_policy(policy);
     if blocking == Blocking::Double {
         let base = spec(args, &plant)?;
-        if let (Ok(prob), StateFeedbackChoice::Modal(ms)) =
-            (h2::Problem::new(&plant, &dist, rho, blocking), &base.state_feedback)
+        if let StateFeedbackChoice::Modal(ModalSpec {
+            select,
+            target: ModalTarget::Lqr { q, r },
+        }) = &base.state_feedback
         {
-            if let ModalTarget::Lqr { q, r } = ms.target {
-                for k in 1..9 {
-                    let weight = q * 3f64.powi(-k);
-                    let cut = DesignSpec {
-                        state_feedback: StateFeedbackChoice::Modal(ModalSpec {
-                            select: ms.select.clone(),
-                            target: ModalTarget::Lqr { q: weight, r },
-                        }),
-                        observer: base.observer.clone(),
-                    };
-                    let Ok(d) = design_named(&plant, &cut) else { continue };
-                    if prob.assess(&d.f, &d.l, &policy).is_ok_and(|(_, _, v)| v.accepted()) {
-                        starts.push(h2::Start {
-                            name: format!("modal, state weight {weight:.3}"),
-                            f: d.f,
-                            l: d.l,
-                        });
-                        break;
-                    }
-                }
-            }
+            let cut_modal = (1..9).filter_map(|k| {
+                let weight = q * 3f64.powi(-k);
+                let cut = DesignSpec {
+                    state_feedback: StateFeedbackChoice::Modal(ModalSpec {
+                        select: select.clone(),
+                        target: ModalTarget::Lqr { q: weight, r: *r },
+                    }),
+                    observer: base.observer.clone(),
+                };
+                design_named(&plant, &cut).ok().map(|d| h2::Start {
+                    name: format!("modal, state weight {weight:.3}"),
+                    f: d.f,
+                    l: d.l,
+                })
+            });
+            starts.extend(h2::first_admissible(&plant, &dist, &h2_spec, cut_modal));
         }
     }
-    let spec = h2::Spec::new(rho, blocking).with_policy(policy);
-    let d = h2::design(&plant, &dist, &spec, &starts).map_err(|e| in_file(&args.plant, e))?;
+    let d = h2::design(&plant, &dist, &h2_spec, &starts).map_err(|e| in_file(&args.plant, e))?;
     let mut out = ModelFile::new(d.controller.clone());
     out.f = Some(d.f.clone());
     out.l = Some(d.l.clone());

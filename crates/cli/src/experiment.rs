@@ -155,6 +155,40 @@ fn ratios(runs: &[RunOutcome], num: &str, den: &str, f: Metric) -> Vec<f64> {
         .collect()
 }
 
+/// The summaries of [`PAIRS`] × [`RATIO_METRICS`], computed once for the file and the table:
+/// None where there are no pairs, or for |mean u| against manual control (no support input,
+/// the ratio says nothing). Every cell has its own bootstrap stream from `seed`.
+fn paired_summaries(runs: &[RunOutcome], seed: u64) -> Vec<Vec<Option<stats::Summary>>> {
+    PAIRS
+        .iter()
+        .enumerate()
+        .map(|(k, (a, b))| {
+            RATIO_METRICS
+                .iter()
+                .enumerate()
+                .map(|(j, (name, f))| {
+                    if *name == "abs_mean_u_last30" && b.starts_with("manual") {
+                        return None;
+                    }
+                    let stream = seed.wrapping_mul(7919).wrapping_add((k * 16 + j) as u64);
+                    stats::summarize(&ratios(runs, a, b, *f), stream)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// J on the closed-loop model of a family's designs, over the runs that have one (`modal`: the
+/// modal design the tuned controller was compared with).
+fn design_costs(runs: &[RunOutcome], family: &str, modal: bool) -> Vec<f64> {
+    runs.iter()
+        .filter_map(|r| {
+            let d = r.designs.iter().find(|d| d.phase == family)?;
+            if modal { d.modal_cost } else { d.cost }.map(|c| c.total)
+        })
+        .collect()
+}
+
 fn summary_json(s: &stats::Summary) -> Value {
     json!({"n": s.n, "median": num(s.median), "ci95": [num(s.ci95.0), num(s.ci95.1)]})
 }
@@ -263,27 +297,23 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         o.insert("excitation_n".into(), json!(0.0));
         summary.insert(ph.into(), Value::Object(o));
     }
+    let paired_cells = paired_summaries(&runs, args.seed);
     let mut paired = serde_json::Map::new();
-    for (k, (a, b)) in PAIRS.iter().enumerate() {
-        let mut o = serde_json::Map::new();
-        for (j, (name, f)) in RATIO_METRICS.iter().enumerate() {
-            let seed = args.seed.wrapping_mul(7919).wrapping_add((k * 16 + j) as u64);
-            if *name == "abs_mean_u_last30" && b.starts_with("manual") {
-                continue; // manual control has no support input: the ratio says nothing
-            }
-            if let Some(sm) = stats::summarize(&ratios(&runs, a, b, *f), seed) {
-                o.insert((*name).into(), summary_json(&sm));
-            }
-        }
+    for ((a, b), cells) in PAIRS.iter().zip(&paired_cells) {
+        let o: serde_json::Map<String, Value> = RATIO_METRICS
+            .iter()
+            .zip(cells)
+            .filter_map(|((name, _), c)| c.as_ref().map(|sm| ((*name).to_string(), summary_json(sm))))
+            .collect();
         paired.insert(format!("{a}/{b}"), Value::Object(o));
     }
-    let costs: serde_json::Map<String, Value> = FAMILIES
+    let costs: Vec<(&str, Vec<f64>)> = FAMILIES
         .iter()
-        .map(|fam| {
-            let v: Vec<f64> = runs
-                .iter()
-                .filter_map(|r| r.designs.iter().find(|d| d.phase == *fam)?.cost.map(|c| c.total))
-                .collect();
+        .map(|fam| (*fam, design_costs(&runs, fam, false)))
+        .collect();
+    let costs_json: serde_json::Map<String, Value> = costs
+        .iter()
+        .map(|(fam, v)| {
             let q = quartiles(v.clone());
             (
                 fam.to_string(),
@@ -293,12 +323,12 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         .collect();
     let doc = json!({
         "config": {"runs": args.runs, "seed": args.seed, "duration_s": cfg.duration, "ident_duration_s": cfg.ident_duration,
-                   "excitation_n": cfg.excitation, "scored_excitation_n": 0.0, "order": cfg.order, "past": cfg.past,
+                   "excitation_n": cfg.excitation, "scored_excitation_n": washout_sim::experiment::SCORED_EXCITATION, "order": cfg.order, "past": cfg.past,
                    "future": cfg.future, "scatter": cfg.scatter, "keep": cfg.keep, "effort_weight": cfg.effort_weight,
                    "ramp_rad_per_s": cfg.ramp, "drift": {"amplitude_rad": cfg.drift.0, "period_s": cfg.drift.1},
                    "bootstrap_resamples": stats::RESAMPLES,
                    "operator": serde_json::to_value(cfg.operator).unwrap_or(Value::Null)},
-        "summary": summary, "paired": paired, "design_cost": costs, "runs": per_run, "elapsed_s": elapsed,
+        "summary": summary, "paired": paired, "design_cost": costs_json, "runs": per_run, "elapsed_s": elapsed,
     });
     let out = &args.out;
     let mut written = Vec::new();
@@ -489,16 +519,11 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         "std(v): median [95 % CI]",
         "|mean u| 30 s: median [95 % CI]"
     );
-    for (k, (a, b)) in PAIRS.iter().enumerate() {
-        let cells: Vec<(usize, String)> = RATIO_METRICS
+    for ((a, b), summaries) in PAIRS.iter().zip(&paired_cells) {
+        let cells: Vec<(usize, String)> = summaries
             .iter()
-            .enumerate()
-            .map(|(j, (name, f))| {
-                let seed = args.seed.wrapping_mul(7919).wrapping_add((k * 16 + j) as u64);
-                if *name == "abs_mean_u_last30" && b.starts_with("manual") {
-                    return (0, "-".into());
-                }
-                stats::summarize(&ratios(&runs, a, b, *f), seed).map_or((0, "-".into()), |s| {
+            .map(|c| {
+                c.map_or((0, "-".into()), |s| {
                     (
                         s.n,
                         format!("{} [{}, {}]", show(s.median, 3), show(s.ci95.0, 3), show(s.ci95.1, 3)),
@@ -520,24 +545,11 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         "design objective J = var θ + {} var u on the closed-loop model (median over runs):",
         cfg.effort_weight
     );
-    for fam in FAMILIES {
-        let v: Vec<f64> = runs
-            .iter()
-            .filter_map(|r| r.designs.iter().find(|d| d.phase == fam)?.cost.map(|c| c.total))
-            .collect();
-        let med = stats::median(&v).map_or("-".to_string(), |m| format!("{m:.4e}"));
+    for (fam, v) in &costs {
+        let med = stats::median(v).map_or("-".to_string(), |m| format!("{m:.4e}"));
         println!("  {fam:<18} {med} ({} runs)", v.len());
     }
-    let modal: Vec<f64> = runs
-        .iter()
-        .filter_map(|r| {
-            r.designs
-                .iter()
-                .find(|d| d.phase == "tuned")?
-                .modal_cost
-                .map(|c| c.total)
-        })
-        .collect();
+    let modal = design_costs(&runs, "tuned", true);
     let med = stats::median(&modal).map_or("-".to_string(), |m| format!("{m:.4e}"));
     println!(
         "  {:<18} {med} ({} runs; the modal washout design the tuned one was compared with)",

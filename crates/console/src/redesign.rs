@@ -11,7 +11,7 @@ use crate::session::{actuator_name, ActuatorKind};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use washout_core::washout::acceptance::{Outcome, Rejection};
+use washout_core::washout::acceptance::{unstable_on, Outcome, Rejection};
 use washout_core::washout::h2::{self, Disturbance};
 use washout_core::washout::{self, WashoutDesign};
 use washout_core::{StateSpace, C64};
@@ -293,21 +293,12 @@ impl RedesignJob {
         } else {
             Vec::new()
         };
-        // Only the closed-loop poles are needed here, not the full diagnostics.
-        let cross = |d: &WashoutDesign| {
-            halves.iter().find_map(|(name, m)| {
-                let poles = m.closed_loop_with(&d.controller).and_then(|cl| cl.poles());
-                let unstable = match poles {
-                    Ok(p) => p.into_iter().find(|&p| !m.domain().is_stable_pole(p)),
-                    // A loop that cannot even be formed counts as unstable.
-                    Err(_) => Some(C64::new(f64::NAN, f64::NAN)),
-                };
-                unstable.map(|pole| Rejection::UnstableOnValidation {
-                    model: format!("{name} half of the recording"),
-                    pole,
-                })
-            })
-        };
+        // The same validation models for the modal design's cross-check and the H2 descent.
+        let validation: Vec<(String, StateSpace)> = halves
+            .iter()
+            .map(|(name, m)| (format!("{name} half of the recording"), m.clone()))
+            .collect();
+        let cross = |d: &WashoutDesign| unstable_on(&validation, &d.controller);
         let tried = checked_design_by(&model, self.cfg.keep, r_obs, &cross);
         notes.extend(attempt_notes(&tried, "redesign"));
         let Some(d) = tried.design else {
@@ -338,10 +329,6 @@ impl RedesignJob {
                 noise_cov: id.noise_cov.clone(),
             };
             let rho = EFFORT_WEIGHT;
-            let validation: Vec<(String, StateSpace)> = halves
-                .iter()
-                .map(|(name, m)| (format!("{name} half of the recording"), m.clone()))
-                .collect();
             let mut starts = vec![h2::Start {
                 name: "modal".into(),
                 f: d.f.clone(),
@@ -352,7 +339,7 @@ impl RedesignJob {
             }
             let spec = h2::Spec::new(rho, h2::Blocking::Single)
                 .with_policy(washout_sim::experiment::policy())
-                .with_validation(validation)
+                .with_validation(validation.clone())
                 .with_iterations(washout_sim::experiment::H2_ITERATIONS);
             let modal_cost = h2::loop_cost(&model, &dist, rho, &d.controller).ok();
             match h2::design(&model, &dist, &spec, &starts) {

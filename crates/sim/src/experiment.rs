@@ -389,27 +389,24 @@ fn tuned_family(
     };
     // The full-order washout controller: H2, or the modal design if that is better on J.
     let modal_cost = modal.and_then(|d| h2::loop_cost(model, &dist, rho, &d.controller).ok());
-    let tuned = match (h2::design(model, &dist, &spec(Blocking::Single), &starts), modal) {
-        (Ok(d), _) if modal_cost.is_none_or(|m| d.cost.total < m.total) => Ok((
-            d.controller,
-            d.cost,
-            format!(
-                "H2 from the {} start (J {:.4e}; modal design J {})",
-                d.start,
-                d.cost.total,
-                modal_cost.map_or("-".into(), |m| format!("{:.4e}", m.total))
-            ),
+    let modal_pair = modal.zip(modal_cost);
+    let from_h2 = |d: h2::H2Design| {
+        let modal_j = modal_cost.map_or("-".into(), |m| format!("{:.4e}", m.total));
+        let detail = format!(
+            "H2 from the {} start (J {:.4e}; modal design J {modal_j})",
+            d.start, d.cost.total
+        );
+        (d.controller, d.cost, detail)
+    };
+    let tuned = match (h2::design(model, &dist, &spec(Blocking::Single), &starts), modal_pair) {
+        (Ok(d), None) => Ok(from_h2(d)),
+        (Ok(d), Some((_, c))) if d.cost.total < c.total => Ok(from_h2(d)),
+        (_, Some((m, c))) => Ok((
+            m.controller.clone(),
+            c,
+            format!("modal design (J {:.4e}), not improved by H2", c.total),
         )),
-        (_, Some(m)) => match modal_cost {
-            Some(c) => Ok((
-                m.controller.clone(),
-                c,
-                format!("modal design (J {:.4e}), not improved by H2", c.total),
-            )),
-            None => Err("the modal design's J could not be evaluated".to_string()),
-        },
         (Err(e), None) => Err(e.to_string()),
-        (Ok(_), None) => Err("unreachable".to_string()),
     };
     // No redesign passed: the procedure keeps the controller it has (Section IV.B: the loop
     // of steps 2-4 goes on only "if necessary"), and says why.
@@ -425,26 +422,15 @@ fn tuned_family(
     // The double zero amplifies high frequencies more for the same (F, L) (Q₁ ~ (I − A)⁻²):
     // its starts are the modal designs with the state weight cut until one passes the rules.
     let mut double_starts = starts.clone();
-    if let Ok(prob) = h2::Problem::new(model, &dist, rho, Blocking::Double) {
-        let ds = spec(Blocking::Double);
-        for k in 0..9 {
-            let q = 3f64.powi(-k);
-            let Ok(d) = modal_design(model, q, cfg.keep, OBSERVER_R) else {
-                continue;
-            };
-            let ok = prob.assess(&d.f, &d.l, &ds.policy).is_ok_and(|(c, _, v)| {
-                v.accepted() && washout_core::washout::acceptance::unstable_on(&ds.validation, &c).is_none()
-            });
-            if ok {
-                double_starts.push(h2::Start {
-                    name: format!("modal, state weight {q:.3}"),
-                    f: d.f,
-                    l: d.l,
-                });
-                break;
-            }
-        }
-    }
+    let cut_modal = (0..9).filter_map(|k| {
+        let q = 3f64.powi(-k);
+        modal_design(model, q, cfg.keep, OBSERVER_R).ok().map(|d| h2::Start {
+            name: format!("modal, state weight {q:.3}"),
+            f: d.f,
+            l: d.l,
+        })
+    });
+    double_starts.extend(h2::first_admissible(model, &dist, &spec(Blocking::Double), cut_modal));
     for (phase, blocking) in [("double_zero", Blocking::Double), ("conventional", Blocking::None)] {
         let st = if blocking == Blocking::Double {
             &double_starts

@@ -10,7 +10,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// The median (mean of the middle two for an even count; +∞ if one of them is +∞), or None for
+/// The median (mean of the middle two for an even count; the upper one if either is infinite), or None for
 /// no values. NaNs are not expected (callers map falls to +∞ first).
 pub fn median(values: &[f64]) -> Option<f64> {
     if values.is_empty() {
@@ -23,12 +23,9 @@ pub fn median(values: &[f64]) -> Option<f64> {
         v[n / 2]
     } else {
         let (a, b) = (v[n / 2 - 1], v[n / 2]);
+        // The upper middle value when one of them is infinite (sorted: b ≥ a).
         if a.is_infinite() || b.is_infinite() {
-            if a == b {
-                a
-            } else {
-                b
-            }
+            b
         } else {
             0.5 * (a + b)
         }

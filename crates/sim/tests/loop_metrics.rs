@@ -4,11 +4,23 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use washout_core::runtime::ControllerRuntime;
-use washout_core::StateSpace;
+use washout_core::washout::baselines::washout_filter;
+use washout_core::{Domain, StateSpace};
 use washout_sim::metrics::{metrics, welch};
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::InclinedPendulum;
 use washout_sim::sampled::{run, RunConfig};
+
+/// u = −k (y − w), w = 0.95 w + 0.05 y: the washout-filter aided controller (9) with its pole
+/// at 0.95; with k < 0 it pushes θ away.
+fn high_pass_support(k: f64) -> StateSpace {
+    washout_filter(
+        DMatrix::from_element(1, 1, 0.95),
+        DMatrix::from_element(1, 1, k),
+        Domain::Discrete(0.02),
+    )
+    .unwrap()
+}
 
 fn manual(seed: u64) -> washout_sim::metrics::Metrics {
     let plant = InclinedPendulum::default();
@@ -78,15 +90,7 @@ fn supervisor_fades_out_a_destabilizing_controller() {
 
 fn supervised_and_not(k: f64) {
     let plant = InclinedPendulum::default();
-    // u = −k (y − w), w a low-pass of y (washout filter): with k < 0 it pushes θ away.
-    let ctrl = StateSpace::discrete(
-        DMatrix::from_element(1, 1, 0.95),
-        DMatrix::from_element(1, 1, 0.05),
-        DMatrix::from_element(1, 1, k),
-        DMatrix::from_element(1, 1, -k),
-        0.02,
-    )
-    .unwrap();
+    let ctrl = high_pass_support(k);
     let mut rt = ControllerRuntime::new(&ctrl, 0.1).unwrap();
     let mut op = Operator::new(
         OperatorParams::default(),
@@ -169,14 +173,7 @@ fn no_run_ends_with_the_support_on() {
     let plant = InclinedPendulum::default();
     let a = plant.params.alpha;
     for (k, seed) in [(-20.0, 1u64), (-40.0, 2), (-80.0, 3), (25.0, 4), (60.0, 5)] {
-        let ctrl = StateSpace::discrete(
-            DMatrix::from_element(1, 1, 0.95),
-            DMatrix::from_element(1, 1, 0.05),
-            DMatrix::from_element(1, 1, k),
-            DMatrix::from_element(1, 1, -k),
-            0.02,
-        )
-        .unwrap();
+        let ctrl = high_pass_support(k);
         let mut rt = ControllerRuntime::new(&ctrl, 1.0).unwrap();
         let mut op = Operator::new(
             OperatorParams::default(),

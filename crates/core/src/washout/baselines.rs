@@ -221,53 +221,39 @@ fn tune_h2(
     starts: &[Vec<f64>],
     iterations: usize,
 ) -> Result<H2Baseline> {
-    use std::cell::RefCell;
-    let best: RefCell<Option<(StateSpace, super::h2::Cost)>> = RefCell::new(None);
-    let (evals, checks) = (RefCell::new(0usize), RefCell::new(0usize));
-    let first_error: RefCell<Option<Error>> = RefCell::new(None);
+    let mut best: Option<(StateSpace, super::h2::Cost)> = None;
+    let (mut evaluations, mut policy_checks) = (0usize, 0usize);
+    let mut first_error: Option<Error> = None;
     let mut f = |x: &[f64]| -> f64 {
-        *evals.borrow_mut() += 1;
-        let k = match build(x) {
-            Ok(k) => k,
+        evaluations += 1;
+        let evaluated = build(x).and_then(|k| super::h2::loop_cost(plant, dist, rho, &k).map(|c| (k, c)));
+        let (k, cost) = match evaluated {
+            Ok(kc) => kc,
             Err(e) => {
-                first_error.borrow_mut().get_or_insert(e);
+                first_error.get_or_insert(e);
                 return f64::INFINITY;
             }
         };
-        let cost = match super::h2::loop_cost(plant, dist, rho, &k) {
-            Ok(c) => c,
-            Err(e) => {
-                first_error.borrow_mut().get_or_insert(e);
+        if best.as_ref().is_none_or(|(_, b)| cost.total < b.total) {
+            policy_checks += 1;
+            if let Err(e) = admissible(plant, &k, rules) {
+                first_error.get_or_insert(e);
                 return f64::INFINITY;
             }
-        };
-        let beats = best.borrow().as_ref().is_none_or(|(_, b)| cost.total < b.total);
-        if beats {
-            *checks.borrow_mut() += 1;
-            match admissible(plant, &k, rules) {
-                Ok(()) => *best.borrow_mut() = Some((k, cost)),
-                Err(e) => {
-                    first_error.borrow_mut().get_or_insert(e);
-                    return f64::INFINITY;
-                }
-            }
+            best = Some((k, cost));
         }
         cost.total
     };
     for x0 in starts {
         nelder_mead(&mut f, x0, 0.5, iterations);
     }
-    let best = best.into_inner();
-    let (controller, cost) = best.ok_or_else(|| {
-        first_error
-            .into_inner()
-            .unwrap_or_else(|| Error::Invalid("no starting point".into()))
-    })?;
+    let (controller, cost) =
+        best.ok_or_else(|| first_error.unwrap_or_else(|| Error::Invalid("no starting point".into())))?;
     Ok(H2Baseline {
         controller,
         cost,
-        evaluations: evals.into_inner(),
-        policy_checks: checks.into_inner(),
+        evaluations,
+        policy_checks,
     })
 }
 

@@ -111,21 +111,23 @@ pub fn frequency_grid(systems: &[&StateSpace], points: usize) -> Vec<f64> {
         .collect()
 }
 
+/// The closed-loop poles the gains place, eig(A + BF) ∪ eig(A + LC), with `zeros` more poles
+/// at 0 (the FIR states of [`super::double`]), sorted.
+pub(crate) fn placed_poles(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>, zeros: usize) -> Result<Vec<C64>> {
+    let mut p = linalg::eigvals(&(plant.a() + plant.b() * f))?;
+    p.extend(linalg::eigvals(&(plant.a() + l * plant.c()))?);
+    p.extend(std::iter::repeat_n(C64::new(0.0, 0.0), zeros));
+    linalg::sort_poles(&mut p);
+    Ok(p)
+}
+
 /// Computes the [`Diagnostics`] of plant + controller; `gains` = (F, L) when known.
 pub fn diagnose(
     plant: &StateSpace,
     k: &StateSpace,
     gains: Option<(&DMatrix<f64>, &DMatrix<f64>)>,
 ) -> Result<Diagnostics> {
-    let predicted_poles = match gains {
-        Some((f, l)) => {
-            let mut p = linalg::eigvals(&(plant.a() + plant.b() * f))?;
-            p.extend(linalg::eigvals(&(plant.a() + l * plant.c()))?);
-            linalg::sort_poles(&mut p);
-            Some(p)
-        }
-        None => None,
-    };
+    let predicted_poles = gains.map(|(f, l)| placed_poles(plant, f, l, 0)).transpose()?;
     let structure = gains.map(|(f, l)| move |ac: &DMatrix<f64>| structure_residual(plant, ac, f, l));
     diagnose_predicted(
         plant,

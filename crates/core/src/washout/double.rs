@@ -101,11 +101,7 @@ pub fn from_gains(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Res
 
 /// The closed-loop poles the gains place: eig(A + BF) ∪ eig(A + LC) ∪ {0}ᵐ, sorted.
 pub fn predicted_poles(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Result<Vec<C64>> {
-    let mut p = linalg::eigvals(&(plant.a() + plant.b() * f))?;
-    p.extend(linalg::eigvals(&(plant.a() + l * plant.c()))?);
-    p.extend(std::iter::repeat_n(C64::new(0.0, 0.0), plant.noutputs()));
-    linalg::sort_poles(&mut p);
-    Ok(p)
+    super::diagnostics::placed_poles(plant, f, l, plant.noutputs())
 }
 
 /// How well a discrete controller blocks z = 1 twice.

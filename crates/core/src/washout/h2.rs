@@ -313,25 +313,12 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// Directional derivative of Q(F, L) (bilinear in F and L).
+    /// Directional derivative of Q(F, L): Q is bilinear in F and L, so dQ = Q(dF, L) + Q(F, dL).
     fn youla_derivative(&self, f: &DMatrix<f64>, l: &DMatrix<f64>, df: &DMatrix<f64>, dl: &DMatrix<f64>) -> Youla {
-        let (r, m) = (self.plant.ninputs(), self.plant.noutputs());
-        match self.blocking {
-            Blocking::None => Youla {
-                q0: DMatrix::zeros(r, m),
-                q1: None,
-            },
-            Blocking::Single => Youla {
-                q0: df * &self.t1 * l + f * &self.t1 * dl,
-                q1: None,
-            },
-            Blocking::Double => {
-                let t2a = &self.t2 * self.plant.a();
-                Youla {
-                    q0: -(df * &t2a * l + f * &t2a * dl),
-                    q1: Some(df * &self.t2 * l + f * &self.t2 * dl),
-                }
-            }
+        let (a, b) = (self.youla(df, l), self.youla(f, dl));
+        Youla {
+            q0: a.q0 + b.q0,
+            q1: a.q1.zip(b.q1).map(|(x, y)| x + y),
         }
     }
 
@@ -416,13 +403,9 @@ impl<'a> Problem<'a> {
         Ok(spectral_radius(&(p.a() + p.b() * f))?.max(spectral_radius(&(p.a() + l * p.c()))?))
     }
 
-    fn check_gains(&self, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Result<()> {
-        super::check_gains(self.plant, f, l)
-    }
-
     /// J(F, L). Fails with [`Error::NotStabilizing`] unless A + BF and A + LC are stable.
     pub fn cost(&self, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Result<Cost> {
-        self.check_gains(f, l)?;
+        super::check_gains(self.plant, f, l)?;
         self.stable(f, l)?;
         let lp = self.build(f, l, &self.youla(f, l), true);
         Ok(variances(&lp, &self.dist.noise_cov, self.rho, self.plant.noutputs(), false)?.0)
@@ -440,7 +423,7 @@ impl<'a> Problem<'a> {
 
     /// J(F, L) and its gradient (∂J/∂F, ∂J/∂L), from the Lyapunov equation and its adjoint.
     pub fn cost_and_gradient(&self, f: &DMatrix<f64>, l: &DMatrix<f64>) -> Result<(Cost, DMatrix<f64>, DMatrix<f64>)> {
-        self.check_gains(f, l)?;
+        super::check_gains(self.plant, f, l)?;
         self.stable(f, l)?;
         let m = self.plant.noutputs();
         let lp = self.build(f, l, &self.youla(f, l), true);
@@ -488,7 +471,7 @@ impl<'a> Problem<'a> {
             Blocking::Single => from_gains(p, f, l),
             Blocking::Double => double::from_gains(p, f, l),
             Blocking::None => {
-                self.check_gains(f, l)?;
+                super::check_gains(self.plant, f, l)?;
                 let (a, b, c, d) = (p.a(), p.b(), p.c(), p.d());
                 StateSpace::new(
                     a + b * f + l * c + l * d * f,
@@ -692,6 +675,21 @@ pub fn design(plant: &StateSpace, dist: &Disturbance, spec: &Spec, starts: &[Sta
     })
 }
 
+/// The first of `candidates` (drawn lazily, e.g. designs with ever weaker weights) that the
+/// descent of [`design`] could start from: stable within [`Spec::stability_margin`], accepted by
+/// `spec.policy` and stable with `spec.validation`. None if none is (or the problem is invalid).
+pub fn first_admissible(
+    plant: &StateSpace,
+    dist: &Disturbance,
+    spec: &Spec,
+    candidates: impl IntoIterator<Item = Start>,
+) -> Option<Start> {
+    let prob = Problem::new(plant, dist, spec.effort_weight, spec.blocking).ok()?;
+    candidates
+        .into_iter()
+        .find(|s| admissible(&prob, &s.f, &s.l, spec).is_ok())
+}
+
 struct Descent {
     f: DMatrix<f64>,
     l: DMatrix<f64>,
@@ -771,8 +769,12 @@ fn descend(prob: &Problem<'_>, f0: &DMatrix<f64>, l0: &DMatrix<f64>, spec: &Spec
             for _ in 0..40 {
                 let xn: Vec<f64> = x.iter().zip(p.iter()).map(|(a, b)| a + t * b).collect();
                 let (fnew, lnew) = unpack(&xn, fs, ls);
-                if let Ok((cn, gfn, gln)) = prob.cost_and_gradient(&fnew, &lnew) {
-                    if cn.total <= cost.total + 1e-4 * t * slope && admissible(prob, &fnew, &lnew, spec).is_ok() {
+                // The cost first; the adjoint (gradient) only for a step that is taken.
+                let decreases = prob
+                    .cost(&fnew, &lnew)
+                    .is_ok_and(|cn| cn.total <= cost.total + 1e-4 * t * slope);
+                if decreases && admissible(prob, &fnew, &lnew, spec).is_ok() {
+                    if let Ok((cn, gfn, gln)) = prob.cost_and_gradient(&fnew, &lnew) {
                         taken = Some((xn, cn, pack(&gfn, &gln)));
                         break;
                     }

@@ -259,8 +259,7 @@ fn the_design_improves_on_its_starts_within_the_policy() {
                 .map(|z| z.norm())
                 .fold(0.0, f64::max);
             assert!(radius < 1.0);
-            // Against the best start: at least 1 % lower J, or the start was already optimal
-            // (gradient small there).
+            // Never worse than the best admissible start.
             let best_start = d
                 .starts
                 .iter()
@@ -274,7 +273,7 @@ fn the_design_improves_on_its_starts_within_the_policy() {
 
 #[test]
 fn bad_disturbance_models_are_refused_with_the_quantity() {
-    let (p, f, l, dist) = case(3, 3, 1, 1, false);
+    let (p, _, l, dist) = case(3, 3, 1, 1, false);
     let bad_k = Disturbance {
         k: DMatrix::zeros(2, 1),
         noise_cov: dist.noise_cov.clone(),
@@ -301,7 +300,7 @@ fn bad_disturbance_models_are_refused_with_the_quantity() {
     // An unstable A + BF: J is infinite, said so.
     let prob = h2::Problem::new(&p, &dist, 0.1, Blocking::Single).unwrap();
     let e = prob
-        .cost(&(&f * 0.0 + DMatrix::from_element(1, 3, 1e3)), &l)
+        .cost(&DMatrix::from_element(1, 3, 1e3), &l)
         .err()
         .unwrap()
         .to_string();
