@@ -33,10 +33,10 @@ pub struct CompareArgs {
     #[arg(long = "output", value_name = "NAME", required = true)]
     pub outputs: Vec<String>,
     /// Prediction horizons K in samples, comma-separated (1 = one-step prediction).
-    #[arg(long, value_name = "K", value_delimiter = ',', default_value = "1")]
+    #[arg(long, value_name = "K", value_delimiter = ',', default_value = "1", value_parser = crate::identify::count)]
     pub horizon: Vec<usize>,
     /// Lags of the residual tests.
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 25, value_parser = crate::identify::count)]
     pub lags: usize,
     /// Print the results as JSON (docs/formats.md) instead of text.
     #[arg(long)]
@@ -45,7 +45,7 @@ pub struct CompareArgs {
     #[arg(long)]
     pub plot: Option<PathBuf>,
     /// Sampling time of the data (s), instead of their `t` column; it must be the model's.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::positive)]
     pub dt: Option<f64>,
     /// Replace an existing plot file.
     #[arg(long)]
@@ -64,21 +64,24 @@ pub struct CompareReport {
 }
 
 pub fn run(args: CompareArgs) -> Result<(), Failure> {
-    if let Some(dt) = args.dt {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(Failure::input(format!("--dt must be positive, got {dt}")));
+    // Refused before anything is read or planned: lags and horizons beyond the library's
+    // limits, data or model files that exist and are not regular files (a FIFO from its
+    // metadata, never opened).
+    washout_ident::validate::check_lags(args.lags).map_err(fail::ident)?;
+    check_horizons(&args.horizon)?;
+    for p in std::iter::once(&args.model).chain(&args.data) {
+        if std::fs::metadata(p).is_ok_and(|m| !m.is_file()) {
+            files::regular_input(p)?;
         }
     }
-    if args.horizon.contains(&0) {
-        return Err(Failure::input("--horizon values must be at least 1"));
-    }
+    let inputs: Vec<&Path> = std::iter::once(args.model.as_path())
+        .chain(args.data.iter().map(|p| p.as_path()))
+        .collect();
+    let mut outputs = files::Outputs::new(&inputs, args.force);
     if let Some(plot) = &args.plot {
-        washout_plot::check_extension(plot).map_err(|e| Failure::input(e.to_string()))?;
-        let inputs: Vec<&Path> = std::iter::once(args.model.as_path())
-            .chain(args.data.iter().map(|p| p.as_path()))
-            .collect();
-        files::check_output(plot, &inputs, args.force)?;
+        outputs.plan("--plot", plot, &["svg", "png"])?;
     }
+    let staged = outputs.stage()?;
     let model = files::read_model(&args.model)?;
     check_counts(&model, &args.inputs, &args.outputs)?;
     let Some(model_dt) = model.system.dt() else {
@@ -101,12 +104,25 @@ pub fn run(args: CompareArgs) -> Result<(), Failure> {
         print!("{}", report.text);
     }
     if let Some(plot) = &args.plot {
-        plot_comparison(plot, &args.outputs, &report.comparison, dt)?;
+        plot_comparison(&staged.path(plot), &args.outputs, &report.comparison, dt)?;
+        staged.commit()?;
         if !args.json {
             println!("wrote {}", plot.display());
         }
     }
     Ok(())
+}
+
+/// Prediction horizons: each at least 1 (the value parser) and at most
+/// `washout_ident::compare::MAX_HORIZON`.
+pub(crate) fn check_horizons(horizons: &[usize]) -> Result<(), Failure> {
+    use washout_ident::compare::MAX_HORIZON;
+    match horizons.iter().find(|&&h| h == 0 || h > MAX_HORIZON) {
+        Some(h) => Err(Failure::input(format!(
+            "--horizon {h}: prediction horizons must be between 1 and {MAX_HORIZON} samples"
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// The model's input and output counts against the columns asked for.

@@ -63,19 +63,19 @@ pub struct IdentifyArgs {
     #[arg(long = "output", value_name = "NAME", required = true)]
     pub outputs: Vec<String>,
     /// Model order; without it the order is chosen from the canonical correlations.
-    #[arg(long)]
+    #[arg(long, value_parser = count)]
     pub order: Option<usize>,
     /// Past horizon (also the ARX order); default: chosen so that rho(A - KC)^past < 0.02,
     /// within what the data size allows.
-    #[arg(long)]
+    #[arg(long, value_parser = count)]
     pub past: Option<usize>,
     /// Future horizon; default from the data size.
-    #[arg(long)]
+    #[arg(long, value_parser = count)]
     pub future: Option<usize>,
     #[arg(long, value_enum, default_value_t = MethodArg::Ssarx)]
     pub method: MethodArg,
     /// Sampling time (s); default from the `t` column, else 1.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::numbers::positive)]
     pub dt: Option<f64>,
     /// Estimate a direct term D (default: chosen on held-out data, and D = 0 on closed-loop
     /// data whose input responds within the sample).
@@ -96,16 +96,16 @@ pub struct IdentifyArgs {
     pub refine: RefineArg,
     /// Fraction of a single record held out to choose the order and the feedthrough (with
     /// several files the last file is held out).
-    #[arg(long, default_value_t = 1.0 / 3.0)]
+    #[arg(long, default_value_t = 1.0 / 3.0, value_parser = open_fraction)]
     pub holdout: f64,
     /// Ridge regularization of the least squares, relative to the mean regressor variance.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = crate::numbers::non_negative)]
     pub ridge: f64,
     /// Largest order the automatic choice considers.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = count)]
     pub max_order: usize,
     /// Lags of the residual tests.
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 25, value_parser = count)]
     pub lags: usize,
     /// Output model file (JSON).
     #[arg(short = 'o', long = "output-file", visible_alias = "out")]
@@ -121,7 +121,7 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "FILE")]
     pub validate: Vec<PathBuf>,
     /// Prediction horizons of the --validate report (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "1")]
+    #[arg(long, value_delimiter = ',', default_value = "1", value_parser = count)]
     pub horizon: Vec<usize>,
     /// Replace existing output files.
     #[arg(long)]
@@ -144,31 +144,29 @@ fn read_record(paths: &[PathBuf], args: &IdentifyArgs) -> Result<(CsvRecord, f64
     Ok((data.record, dt))
 }
 
-pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
-    if let Some(dt) = args.dt {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(Failure::input(format!("--dt must be positive, got {dt}")));
-        }
+/// A count, horizon or order: a whole number >= 1 (clap value parser; 0, negative numbers and
+/// anything else are refused with one line naming the flag).
+pub(crate) fn count(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(0) => Err("must be at least 1, got 0".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("must be a whole number >= 1, got `{s}`")),
     }
-    if !(args.ridge >= 0.0 && args.ridge.is_finite()) {
-        return Err(Failure::input("--ridge must be >= 0"));
+}
+
+/// A fraction strictly between 0 and 1 (clap value parser; NaN and infinities refused).
+fn open_fraction(s: &str) -> Result<f64, String> {
+    let v = crate::numbers::finite(s)?;
+    if v > 0.0 && v < 1.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be between 0 and 1 (exclusive), got {s}"))
     }
-    if !(args.holdout > 0.0 && args.holdout < 1.0) {
-        return Err(Failure::input(format!(
-            "--holdout must be between 0 and 1, got {}",
-            args.holdout
-        )));
-    }
-    let report_path = args
-        .report
-        .clone()
-        .unwrap_or_else(|| beside(&args.model, ".report.txt"));
-    let plot_path = args.plot.clone().unwrap_or_else(|| beside(&args.model, ".svg"));
-    let inputs: Vec<&Path> = args.data.iter().map(|p| p.as_path()).collect();
-    for out in [&args.model, &report_path, &plot_path] {
-        files::check_output(out, &inputs, args.force)?;
-    }
-    let opts = EstimateOptions {
+}
+
+/// The estimation options the flags ask for.
+fn options(args: &IdentifyArgs) -> EstimateOptions {
+    EstimateOptions {
         subspace: Options {
             method: match args.method {
                 MethodArg::Ssarx => Method::Ssarx,
@@ -196,17 +194,56 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
         },
         refine: args.refine == RefineArg::Pem,
         holdout: args.holdout,
-    };
+    }
+}
+
+/// What can be refused before any file is read or any output planned: the settings against
+/// the limits of the library (window size, lags, horizons; no overflow), the selected
+/// columns, and data files that are not regular files (a FIFO is refused from its metadata,
+/// without being opened).
+fn check_before_reading(args: &IdentifyArgs, opts: &EstimateOptions) -> Result<(), Failure> {
+    washout_ident::subspace::check_options(args.outputs.len(), args.inputs.len(), &opts.subspace).map_err(ident)?;
+    washout_ident::validate::check_lags(args.lags).map_err(ident)?;
+    crate::compare::check_horizons(&args.horizon)?;
+    washout_ident::csvio::check_selection(&args.inputs, &args.outputs).map_err(ident)?;
+    // A path that exists and is not a regular file (a missing one is reported when read).
+    for p in args.data.iter().chain(&args.validate) {
+        if std::fs::metadata(p).is_ok_and(|m| !m.is_file()) {
+            files::regular_input(p)?;
+        }
+    }
+    Ok(())
+}
+
+pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
+    let opts = options(&args);
+    check_before_reading(&args, &opts)?;
+    let report_path = args
+        .report
+        .clone()
+        .unwrap_or_else(|| beside(&args.model, ".report.txt"));
+    let plot_path = args.plot.clone().unwrap_or_else(|| beside(&args.model, ".svg"));
+    let inputs: Vec<&Path> = args.data.iter().chain(&args.validate).map(|p| p.as_path()).collect();
+    let mut outputs = files::Outputs::new(&inputs, args.force);
+    outputs.plan("-o", &args.model, &[])?;
+    outputs.plan("--report", &report_path, &[])?;
+    outputs.plan("--plot", &plot_path, &["svg", "png"])?;
+    // Staged now, so that an output folder that cannot be written fails before the work.
+    let staged = outputs.stage()?;
     let (record, dt) = read_record(&args.data, &args)?;
     let est = estimate::estimate(&record, dt, &opts).map_err(ident)?;
-    let (model, k, noise) = est.model();
+    let (model, k, _) = est.model();
     // Validation pass on the estimation data (the report's residual tests and plot).
     let v = est
         .validation(&record, args.lags, estimate::REPORT_TAIL)
         .map_err(ident)?;
     let mut out = ModelFile::new(model.clone());
     out.k = Some(k.clone());
-    out.noise_cov = Some(noise.clone());
+    // Data near 1e160 have an innovation covariance near 1e320, beyond doubles: left out.
+    out.noise_cov = est.representable_noise_cov().cloned();
+    if out.noise_cov.is_none() {
+        eprintln!("warning: {NOISE_OUT_OF_RANGE}; the model file has no noise_cov");
+    }
     let mut text = report(&args, &est, &v, dt);
     if !args.validate.is_empty() {
         let (vrec, _) = read_record(&args.validate, &args)?;
@@ -226,12 +263,13 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
             let _ = writeln!(text, "  {line}");
         }
     }
-    files::write_atomic(&args.model, &out.to_json())?;
-    files::write_atomic(&report_path, &text)?;
-    plot(&plot_path, &args, &v).map_err(|e| Failure {
+    staged.write(&args.model, out.to_json().as_bytes())?;
+    staged.write(&report_path, text.as_bytes())?;
+    plot(&staged.path(&plot_path), &args, &v).map_err(|e| Failure {
         message: e.to_string(),
-        code: 2,
+        code: 1,
     })?;
+    staged.commit()?;
     print!("{text}");
     println!(
         "wrote {}, {}, {}",
@@ -389,13 +427,23 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
         let _ = writeln!(o, "{}", crate::report::residual_line(name, &v.tests, i));
     }
     let _ = writeln!(o, "{}", crate::report::residual_verdict(&v.tests));
-    let _ = writeln!(
-        o,
-        "innovation covariance: {:?}",
-        noise.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>()
-    );
+    if est.representable_noise_cov().is_some() {
+        let _ = writeln!(
+            o,
+            "innovation covariance: {:?}",
+            noise.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>()
+        );
+    } else {
+        let _ = writeln!(
+            o,
+            "innovation covariance: {NOISE_OUT_OF_RANGE} (left out of the model file)"
+        );
+    }
     o
 }
+
+/// Why a model file has no `noise_cov` (data near 1e160: a covariance near 1e320).
+const NOISE_OUT_OF_RANGE: &str = "the innovation covariance is beyond the range of doubles in the data's units";
 
 fn plot(path: &Path, args: &IdentifyArgs, v: &Validation) -> Result<(), washout_plot::PlotError> {
     use washout_plot::{Panel, Series};

@@ -310,3 +310,242 @@ fn bad_data_gives_one_clear_line() {
 
 /// `washout compare`, in this binary: tests/compare/mod.rs.
 mod compare;
+
+/// Runs `washout ARGS` and checks a refusal: exit 2, one line `error: …` containing `needle`,
+/// within `limit` (sizes are checked before anything is allocated or read), no output file.
+fn refused(args: &[&str], needle: &str, limit: std::time::Duration, out: &Path) {
+    let start = std::time::Instant::now();
+    let (code, _, err) = run(args);
+    let took = start.elapsed();
+    assert_eq!(code, 2, "{args:?}: {err}");
+    assert!(
+        err.starts_with("error: ") && err.trim_end().lines().count() == 1,
+        "{args:?}: {err}"
+    );
+    assert!(err.contains(needle), "{args:?}: expected `{needle}` in {err}");
+    assert!(!err.contains("panick"), "{args:?}: {err}");
+    assert!(took < limit, "{args:?}: {took:?}");
+    assert!(!out.exists(), "{args:?}: output written on error");
+}
+
+/// Numbers too large for the data or for memory are refused at once (before the data are
+/// accumulated, with checked arithmetic), and every count, horizon, order, sampling time and
+/// threshold flag refuses 0, negative numbers, NaN and infinities with one line naming it.
+#[test]
+fn settings_out_of_range_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = plant_csv(dir.path(), "base.csv", 3000, 0.0, 0.4);
+    let (d, o) = (data.to_str().unwrap(), dir.path().join("m.json"));
+    let os = o.to_str().unwrap();
+    let quick = std::time::Duration::from_secs(2);
+    let base = ["identify", d, "--input", "u", "--output", "theta", "-o", os];
+    let cases: &[(&[&str], &str)] = &[
+        (&["--past", "1000000000"], "past 1000000000"),
+        (
+            &["--past", "4611686018427387904", "--future", "4611686018427387904"],
+            "beyond the range of integers",
+        ),
+        (
+            &["--past", "18446744073709551615", "--future", "18446744073709551615"],
+            "beyond the range of integers",
+        ),
+        (&["--past", "20000"], "past 20000"),
+        (&["--future", "100000"], "future 100000"),
+        (&["--order", "1000000000"], "the order is 1000000000"),
+        (&["--max-order", "18446744073709551615"], "the largest order"),
+        (&["--past", "900", "--future", "10"], "too few samples"),
+        (&["--lags", "0"], "--lags"),
+        (&["--lags", "1000000000"], "residual lags"),
+        (&["--order", "0"], "--order"),
+        (&["--past", "0"], "--past"),
+        (&["--future", "0"], "--future"),
+        (&["--max-order", "0"], "--max-order"),
+        (&["--past", "-1"], "-1"),
+        (&["--past", "1.5"], "--past"),
+        (&["--past", "99999999999999999999999"], "--past"),
+        (&["--dt", "0"], "--dt"),
+        (&["--dt", "-1"], "-1"),
+        (&["--dt=-1"], "--dt"),
+        (&["--dt", "NaN"], "--dt"),
+        (&["--dt", "inf"], "--dt"),
+        (&["--holdout", "0"], "--holdout"),
+        (&["--holdout", "1"], "--holdout"),
+        (&["--holdout", "nan"], "--holdout"),
+        (&["--ridge", "NaN"], "--ridge"),
+        (&["--ridge=-1"], "--ridge"),
+        (&["--ridge", "inf"], "--ridge"),
+        (&["--validate", d, "--horizon", "0"], "--horizon"),
+        (&["--validate", d, "--horizon", "1000000000"], "--horizon 1000000000"),
+    ];
+    for (extra, needle) in cases {
+        let mut args: Vec<&str> = base.to_vec();
+        args.extend_from_slice(extra);
+        refused(&args, needle, quick, &o);
+    }
+}
+
+/// Data files that cannot be a CSV table are refused with one line, before they are opened
+/// when their metadata tells (a FIFO without a writer would block an open): a directory, a
+/// FIFO, /dev/zero, a file of one endless line, an empty file, a header without rows,
+/// duplicate selected names, a name selected twice, missing columns, NaN cells, ragged rows.
+#[test]
+fn data_files_that_cannot_be_read_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let o = d.join("m.json");
+    let os = o.to_str().unwrap();
+    let write = |name: &str, text: &[u8]| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let fifo = d.join("fifo.csv");
+    let have_fifo = Command::new("mkfifo").arg(&fifo).status().is_ok_and(|s| s.success());
+    let folder = d.join("folder.csv");
+    std::fs::create_dir(&folder).unwrap();
+    let mut rows = String::from("t,u,y\n");
+    for k in 0..400 {
+        rows.push_str(&format!("{k},{},{}\n", (k as f64 * 0.7).sin(), (k as f64 * 0.3).cos()));
+    }
+    let with_nan: Vec<String> = rows
+        .lines()
+        .map(|l| {
+            if l.starts_with("51,") {
+                "51,NaN,0.5".to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    let nan = write("nan.csv", (with_nan.join("\n") + "\n").as_bytes());
+    let mut cases: Vec<(String, Vec<&str>, &str)> = vec![
+        (folder.to_str().unwrap().into(), vec![], "not a regular file (a folder)"),
+        ("/dev/zero".into(), vec![], "not a regular file (a device)"),
+        (
+            write("endless.csv", &vec![b'1'; 3 << 20]),
+            vec![],
+            "row 1 is longer than 1048576 bytes",
+        ),
+        (
+            write(
+                "endless_row.csv",
+                &[b"t,u,y\n0,1,2\n".as_slice(), &vec![b'3'; 3 << 20]].concat(),
+            ),
+            vec![],
+            "row 3 is longer than",
+        ),
+        (write("empty.csv", b""), vec![], "empty or has no header"),
+        (write("header.csv", b"t,u,y\n"), vec![], "too few samples: 0 given"),
+        (
+            write("dup.csv", b"t,u,y,y\n0,1,2,3\n"),
+            vec![],
+            "column `y` appears twice in the header (columns 3 and 4)",
+        ),
+        (
+            write("dupt.csv", b"t,u,y,t\n0,1,2,0\n"),
+            vec![],
+            "column `t` appears twice",
+        ),
+        (
+            write("cols.csv", rows.as_bytes()),
+            vec!["--input", "y"],
+            "column `y` is selected twice",
+        ),
+        (write("missing.csv", b"t,v,y\n0,1,2\n"), vec![], "no column `u`"),
+        (nan, vec![], "row 53, column `u`: `NaN` is not finite"),
+        (
+            write("ragged.csv", rows.replacen("\n51,", "\n51,1,", 1).as_bytes()),
+            vec![],
+            "row 53: 4 fields, the header has 3",
+        ),
+    ];
+    if have_fifo {
+        cases.push((fifo.to_str().unwrap().into(), vec![], "not a regular file (a FIFO)"));
+    }
+    for (file, extra, needle) in &cases {
+        let mut args = vec!["identify", file.as_str(), "--input", "u", "--output", "y", "-o", os];
+        args.extend_from_slice(extra);
+        refused(&args, needle, std::time::Duration::from_secs(10), &o);
+        // The same files for `washout compare` and `identify --validate`.
+        if extra.is_empty() {
+            let good = plant_csv(d, "good.csv", 2000, 0.0, 0.4);
+            let text = std::fs::read_to_string(&good).unwrap().replacen("theta", "y", 1);
+            std::fs::write(&good, text).unwrap();
+            let g = good.to_str().unwrap();
+            let args = [
+                "identify",
+                g,
+                "--input",
+                "u",
+                "--output",
+                "y",
+                "-o",
+                os,
+                "--validate",
+                file.as_str(),
+            ];
+            refused(
+                &args,
+                needle.split(':').next().unwrap(),
+                std::time::Duration::from_secs(20),
+                &o,
+            );
+        }
+    }
+}
+
+/// Data in units of 1e160 or 1e-300 (squares beyond the range of doubles) are identified as
+/// the same data in their own units: the same order and poles (to 1e-9), the model in the
+/// data's units, and `noise_cov` left out with a warning when it cannot be written (1e320).
+/// The reference is the identification of the unscaled file.
+#[test]
+fn scaled_data_give_the_same_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = plant_csv(dir.path(), "base.csv", 3000, 0.5, 0.4);
+    let text = std::fs::read_to_string(&base).unwrap();
+    let scaled = |f: f64, name: &str| {
+        let mut out = String::from("t,u,theta\n");
+        for line in text.lines().skip(1) {
+            let v: Vec<f64> = line.split(',').map(|c| c.parse().unwrap()).collect();
+            out.push_str(&format!("{},{:e},{:e}\n", v[0], v[1] * f, v[2] * f));
+        }
+        let p = dir.path().join(name);
+        std::fs::write(&p, out).unwrap();
+        p
+    };
+    let model_of = |data: &Path, name: &str| {
+        let m = dir.path().join(name);
+        let (code, out, err) = identify(data, &m, &[]);
+        assert_eq!(code, 0, "{}: {err}", data.display());
+        let file = ModelFile::from_json(&std::fs::read_to_string(&m).unwrap()).unwrap();
+        let order = out.lines().find(|l| l.starts_with("order: ")).unwrap().to_string();
+        (file, order, err)
+    };
+    let (m0, order0, err0) = model_of(&base, "m0.json");
+    assert!(m0.noise_cov.is_some() && err0.is_empty(), "{err0}");
+    let mut poles0 = m0.system.poles().unwrap();
+    poles0.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+    for (f, name) in [(1e160, "big.csv"), (1e-300, "tiny.csv")] {
+        let (m, order, err) = model_of(&scaled(f, name), &format!("{name}.json"));
+        assert_eq!(order, order0, "x{f:e}");
+        let mut poles = m.system.poles().unwrap();
+        poles.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+        for (p, q) in poles.iter().zip(&poles0) {
+            assert!((p - q).norm() < 1e-9 * q.norm(), "x{f:e}: pole {p} vs {q}");
+        }
+        // The same transfer function (u and y scaled alike): C B and D unchanged.
+        let g = |m: &ModelFile| (m.system.c() * m.system.b())[(0, 0)];
+        assert!(
+            (g(&m) - g(&m0)).abs() < 1e-8 * g(&m0).abs(),
+            "x{f:e}: CB {} vs {}",
+            g(&m),
+            g(&m0)
+        );
+        // 0.25 f² is beyond doubles for both: left out, with one warning line.
+        assert!(m.noise_cov.is_none() && m.k.is_some(), "x{f:e}");
+        assert!(
+            err.starts_with("warning: ") && err.lines().count() == 1,
+            "x{f:e}: {err}"
+        );
+    }
+}

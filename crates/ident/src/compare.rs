@@ -29,6 +29,7 @@
 use crate::error::{IdentError, Result};
 use crate::initial::InitialState;
 use crate::record::{self, Record, Sink};
+use crate::scaling::Scaling;
 use crate::validate::{ResidualSums, ResidualTests};
 use nalgebra::{DMatrix, DVector};
 use std::collections::VecDeque;
@@ -115,9 +116,67 @@ pub struct Comparison {
     pub tail: Vec<PlotSample>,
 }
 
+/// The longest prediction horizon K: the K-step runs keep min(K, length) states, and each
+/// sample advances all of them.
+pub const MAX_HORIZON: usize = 100_000;
+
 /// Compares `model` (discrete time) with innovation gain `k` (n×m; `None`: K = 0) to `data`,
-/// as defined in the module documentation: two passes over `data`.
+/// as defined in the module documentation: two passes over `data`. The lags, horizons and
+/// sample count are checked before anything is allocated; the record is scaled by powers of
+/// two ([`crate::scaling`], one factor for all outputs) and the means and plot samples
+/// converted back, so that the sums do not overflow whatever the data's units.
 pub fn compare(
+    model: &StateSpace,
+    k: Option<&DMatrix<f64>>,
+    data: &dyn Record,
+    opts: &CompareOptions,
+) -> Result<Comparison> {
+    let (m, r) = (model.noutputs(), model.ninputs());
+    let (dm, dr) = data.channels();
+    if (dm, dr) != (m, r) {
+        return Err(IdentError::Dimension(format!(
+            "the model has {r} input(s) and {m} output(s), the data {dr} input(s) and {dm} output(s)"
+        )));
+    }
+    crate::validate::check_lags(opts.lags)?;
+    if let Some(&h) = opts.horizons.iter().find(|&&h| h > MAX_HORIZON) {
+        return Err(IdentError::TooLarge {
+            what: "the prediction horizon".into(),
+            value: h.to_string(),
+            limit: MAX_HORIZON,
+            why: "each sample advances that many open-loop runs".into(),
+        });
+    }
+    let samples: usize = data.lengths()?.iter().sum();
+    if samples <= opts.lags + 1 {
+        return Err(IdentError::TooShort {
+            have: samples,
+            need: opts.lags + 2,
+            why: "comparison with residual tests".into(),
+        });
+    }
+    // One factor for all outputs: the initial states are least squares over the outputs
+    // unweighted, in the data's units.
+    let scaling = Scaling::of(data)?.common_output_factor();
+    if scaling.is_identity() {
+        return compare_as_is(model, k, data, opts);
+    }
+    let (ms, ks, t) = scaling.model_to_scaled(model, k)?;
+    let mut c = compare_as_is(&ms, ks.as_ref(), &scaling.record(data)?, opts)?;
+    c.means = scaling.means_from_scaled(&c.means);
+    for x in c.x0.iter_mut().chain(c.x0_predictor.iter_mut()).flatten() {
+        *x /= t;
+    }
+    for s in &mut c.tail {
+        s.measured = scaling.outputs_from_scaled(&s.measured);
+        s.simulated = s.simulated.as_ref().map(|v| scaling.outputs_from_scaled(v));
+        s.predicted = s.predicted.as_ref().map(|v| scaling.outputs_from_scaled(v));
+    }
+    Ok(c)
+}
+
+/// [`compare`] on the record as it is.
+fn compare_as_is(
     model: &StateSpace,
     k: Option<&DMatrix<f64>>,
     data: &dyn Record,

@@ -46,11 +46,21 @@ use crate::history::History;
 use crate::pool::Pool;
 use crate::qrupdate;
 use crate::record::{Record, Sink};
+use crate::scaling::Scaling;
 use nalgebra::DMatrix;
 
 /// Rows per block update: large enough that the update runs as matrix products, small enough
 /// that the block stays in cache.
 pub const BLOCK_ROWS: usize = 256;
+
+/// The most numbers a window may hold, (p + f)·(m + r): the factor holds the square of it
+/// (32 MiB at the limit) and each sample costs twice that in flops. Checked before anything is
+/// allocated. (The automatic past stays within it, [`crate::subspace::past_limit`].)
+pub const MAX_WINDOW: usize = 2048;
+
+/// A channel whose RMS about its means is at most this fraction of its largest |value| is
+/// constant: nothing but rounding is left in it.
+pub const CONSTANT_FRACTION: f64 = 1e-12;
 
 /// The result of the accumulation: the triangular factor of the centered, scaled window data
 /// and what is needed to undo the scaling.
@@ -215,14 +225,15 @@ impl std::fmt::Debug for Updater {
 }
 
 /// The pooled RMS of every channel about its experiments' means (`sumsq`: the centred sums of
-/// squares over `samples` samples), refused as constant when it is below 1e-12 of the largest
-/// operating point (nothing left to identify from it but rounding).
-pub(crate) fn channel_scales(sumsq: &[f64], samples: usize, means: &[Vec<f64>], names: &[String]) -> Result<Vec<f64>> {
+/// squares over `samples` samples), refused as constant when it is zero or at most
+/// [`CONSTANT_FRACTION`] of the channel's own largest |value| `magnitudes[c]` (nothing left
+/// to identify from it but rounding; relative, so the units do not matter).
+pub(crate) fn channel_scales(sumsq: &[f64], samples: usize, magnitudes: &[f64], names: &[String]) -> Result<Vec<f64>> {
     let mut scale = Vec::with_capacity(sumsq.len());
     for (c, &ss) in sumsq.iter().enumerate() {
         let rms = (ss.max(0.0) / samples as f64).sqrt();
-        let typical = means.iter().map(|m| m[c].abs()).fold(0.0, f64::max);
-        if rms.is_nan() || rms <= 1e-12 * typical.max(f64::MIN_POSITIVE) {
+        let own = magnitudes.get(c).copied().unwrap_or(0.0);
+        if !(rms > 0.0 && rms.is_finite() && rms > CONSTANT_FRACTION * own) {
             return Err(IdentError::Constant(names[c].clone()));
         }
         scale.push(rms);
@@ -230,8 +241,23 @@ pub(crate) fn channel_scales(sumsq: &[f64], samples: usize, means: &[Vec<f64>], 
     Ok(scale)
 }
 
+/// The numbers in a window of past p and future f samples of d channels, (p + f)·d, checked
+/// against [`MAX_WINDOW`] without overflow.
+pub fn window_size(past: usize, future: usize, d: usize) -> Result<usize> {
+    let q = past.checked_add(future).and_then(|l| l.checked_mul(d));
+    match q {
+        Some(q) if q <= MAX_WINDOW => Ok(q),
+        _ => Err(IdentError::TooLarge {
+            what: format!("the window (past {past} + future {future} samples of {d} channels)"),
+            value: q.map_or("beyond the range of integers".to_string(), |q| format!("{q} numbers")),
+            limit: MAX_WINDOW,
+            why: "the accumulated factor holds its square of numbers; shorten the horizons".into(),
+        }),
+    }
+}
+
 /// The settings both window accumulators (this one and [`crate::gram`]) need: an output,
-/// horizons of at least one sample, a name per channel.
+/// horizons of at least one sample, a window within [`MAX_WINDOW`], a name per channel.
 pub(crate) fn check_window_shape(m: usize, r: usize, past: usize, future: usize, names: &[String]) -> Result<()> {
     if m == 0 {
         return Err(IdentError::Settings("at least one output is needed".into()));
@@ -241,8 +267,34 @@ pub(crate) fn check_window_shape(m: usize, r: usize, past: usize, future: usize,
             "horizons must be >= 1 (past {past}, future {future})"
         )));
     }
+    window_size(past, future, m + r)?;
     if names.len() != m + r {
         return Err(IdentError::Dimension("channel names do not match m + r".into()));
+    }
+    Ok(())
+}
+
+/// [`check_window_shape`] and, from the record's lengths (known without a pass for the
+/// records of this crate), one window per experiment: everything an accumulation can refuse
+/// before it allocates.
+pub fn check_record_windows(data: &dyn Record, past: usize, future: usize) -> Result<()> {
+    let (m, r) = data.channels();
+    check_window_shape(m, r, past, future, &data.names())?;
+    let l = past + future; // no overflow: checked above
+    let lens = data.lengths()?;
+    if lens.is_empty() {
+        return Err(IdentError::TooShort {
+            have: 0,
+            need: l,
+            why: "no data".into(),
+        });
+    }
+    if let Some(&n) = lens.iter().find(|&&n| n < l) {
+        return Err(IdentError::TooShort {
+            have: n,
+            need: l,
+            why: format!("one window of past {past} + future {future} samples per experiment"),
+        });
     }
     Ok(())
 }
@@ -278,6 +330,8 @@ pub struct Accumulator {
     samples: usize,
     sumsq: Vec<f64>,
     means: Vec<Vec<f64>>,
+    /// Largest |value| per channel (for the constant-channel test).
+    magnitudes: Vec<f64>,
 }
 
 /// Samples between additions of the partial sums into the totals.
@@ -315,6 +369,7 @@ impl Accumulator {
             samples: 0,
             sumsq: vec![0.0; d],
             means: Vec::new(),
+            magnitudes: vec![0.0; d],
         })
     }
 
@@ -361,6 +416,7 @@ impl Accumulator {
             if self.t == 0 {
                 self.shift[c] = *v;
             }
+            self.magnitudes[c] = self.magnitudes[c].max(v.abs());
             w[c] = v - self.shift[c];
         }
         self.hist.push(w);
@@ -471,7 +527,7 @@ impl Accumulator {
                 why: "no data".into(),
             });
         }
-        let scale = channel_scales(&self.sumsq, self.samples, &self.means, &self.names)?;
+        let scale = channel_scales(&self.sumsq, self.samples, &self.magnitudes, &self.names)?;
         let (d, q) = (self.d, self.l * self.d);
         let mut factor = self.total;
         for j in 0..q {
@@ -542,6 +598,7 @@ impl FactorMemo {
 /// [`StackFactor::accumulation`] says which. A record with a [`FactorMemo`] gives a factor it
 /// was asked for before without a pass.
 pub fn accumulate_record(data: &dyn Record, past: usize, future: usize) -> Result<StackFactor> {
+    check_record_windows(data, past, future)?;
     if let Some(memo) = data.factor_memo() {
         if let Some(f) = memo.get(past, future) {
             return Ok(f);
@@ -554,22 +611,49 @@ pub fn accumulate_record(data: &dyn Record, past: usize, future: usize) -> Resul
 }
 
 fn accumulate_fresh(data: &dyn Record, past: usize, future: usize) -> Result<StackFactor> {
-    let gram = crate::gram::accumulate(data, past, future)?;
-    match gram.factor {
-        Some(f) if gram.bound <= crate::gram::GRAM_TOLERANCE => Ok(f),
-        _ => {
-            let mut f = accumulate_square_root(data, past, future)?;
-            f.accumulation = Accumulation::SquareRoot {
-                gram_bound: Some(gram.bound),
-            };
-            Ok(f)
+    in_data_units(data, |data| {
+        let gram = crate::gram::accumulate_as_is(data, past, future)?;
+        match gram.factor {
+            Some(f) if gram.bound <= crate::gram::GRAM_TOLERANCE => Ok(f),
+            _ => {
+                let mut f = accumulate_into(data, past, future, |a| a)?;
+                f.accumulation = Accumulation::SquareRoot {
+                    gram_bound: Some(gram.bound),
+                };
+                Ok(f)
+            }
         }
+    })
+}
+
+/// `accumulate` on the record scaled by [`Scaling::of`] it, with the factor's channel scales and
+/// means converted back to the record's units. R itself is of data scaled to unit RMS, so it
+/// does not change: the factor is the one of unlimited exponent range (see [`crate::scaling`]).
+pub(crate) fn in_data_units(
+    data: &dyn Record,
+    accumulate: impl FnOnce(&dyn Record) -> Result<StackFactor>,
+) -> Result<StackFactor> {
+    let scaling = Scaling::of(data)?;
+    if scaling.is_identity() {
+        return accumulate(data);
     }
+    let scaled = scaling.record(data)?;
+    let mut f = accumulate(&scaled)?;
+    factor_to_units(&mut f, &scaling);
+    Ok(f)
+}
+
+/// A factor accumulated from data scaled by `scaling`, in the units of the data: its channel
+/// scales and means divided by the factors (exact, powers of two).
+pub(crate) fn factor_to_units(f: &mut StackFactor, scaling: &Scaling) {
+    f.scale = f.scale.iter().zip(scaling.gains()).map(|(s, g)| s / g).collect();
+    f.means = scaling.means_from_scaled(&f.means);
 }
 
 /// The square-root accumulation alone (one pass), whatever the conditioning.
 pub fn accumulate_square_root(data: &dyn Record, past: usize, future: usize) -> Result<StackFactor> {
-    accumulate_into(data, past, future, |a| a)
+    check_record_windows(data, past, future)?;
+    in_data_units(data, |data| accumulate_into(data, past, future, |a| a))
 }
 
 fn accumulate_into(

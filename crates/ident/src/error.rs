@@ -13,6 +13,15 @@ pub enum IdentError {
     /// A NaN or infinity in the data.
     #[error("non-finite value in `{column}` at sample {sample}")]
     NonFinite { column: String, sample: usize },
+    /// A size beyond what the crate accepts before allocating for it (memory and time grow
+    /// with it): `what` is `value`, at most `limit` allowed.
+    #[error("{what} is {value}, more than the limit {limit} ({why})")]
+    TooLarge {
+        what: String,
+        value: String,
+        limit: usize,
+        why: String,
+    },
     /// Requested order or horizons that do not fit together.
     #[error("invalid settings: {0}")]
     Settings(String),

@@ -35,6 +35,7 @@
 use crate::error::{IdentError, Result};
 use crate::pem::{self, Evaluation, Evaluator, Focus, Paired, RefineOptions, Refined, Status};
 use crate::record::{Record, Segment};
+use crate::scaling::Scaling;
 use crate::subspace::{self, Identified, Options};
 use crate::validate::{validate_record, Feedback, Validation};
 use nalgebra::DMatrix;
@@ -132,7 +133,8 @@ pub struct Choice {
     pub start: String,
 }
 
-/// A model the feedback check validated: model, gain, channel means, validation.
+/// A model the feedback check validated: model, gain, channel means, validation (in the
+/// scaled units of the estimation, [`crate::scaling`]).
 type Checked = (StateSpace, DMatrix<f64>, Vec<Vec<f64>>, Validation);
 
 /// The result: the subspace model of the chosen order and feedthrough on the whole record,
@@ -147,6 +149,13 @@ pub struct Estimate {
     pub feedthrough: bool,
     /// The validations the feedback check made, for [`Estimate::validation`].
     checked: Vec<Checked>,
+    /// The factors the data were scaled by ([`crate::scaling`]); the fields above are in the
+    /// data's units.
+    scaling: Scaling,
+    /// The final model, its K and the channel means in the scaled units.
+    scaled: (StateSpace, DMatrix<f64>, Vec<Vec<f64>>),
+    /// The final noise covariance in the scaled units.
+    scaled_noise: DMatrix<f64>,
 }
 
 impl Estimate {
@@ -165,22 +174,60 @@ impl Estimate {
     /// order), with [`FEEDBACK_LAGS`] lags and [`REPORT_TAIL`] samples, that validation is
     /// returned and the record is not read again.
     pub fn validation(&self, data: &dyn Record, lags: usize, tail: usize) -> Result<Validation> {
-        let (model, k, _) = self.model();
-        let means = &self.subspace.means;
-        if lags == FEEDBACK_LAGS && tail == REPORT_TAIL {
-            if let Some((.., v)) = self
-                .checked
-                .iter()
-                .find(|(m, kk, mu, _)| m == model && kk == k && mu == means)
-            {
-                return Ok(v.clone());
-            }
+        let (model, k, means) = &self.scaled;
+        let cached = (lags == FEEDBACK_LAGS && tail == REPORT_TAIL)
+            .then(|| {
+                self.checked
+                    .iter()
+                    .find(|(m, kk, mu, _)| m == model && kk == k && mu == means)
+                    .map(|(.., v)| v.clone())
+            })
+            .flatten();
+        let mut v = match cached {
+            Some(v) => v,
+            None if self.scaling.is_identity() => validate_record(model, k, means.clone(), data, lags, tail)?,
+            None => validate_record(model, k, means.clone(), &self.scaling.record(data)?, lags, tail)?,
+        };
+        for s in &mut v.tail {
+            s.1 = self.scaling.outputs_from_scaled(&s.1);
+            s.2 = self.scaling.outputs_from_scaled(&s.2);
+            s.3 = self.scaling.outputs_from_scaled(&s.3);
         }
-        validate_record(model, k, means.clone(), data, lags, tail)
+        Ok(v)
+    }
+
+    /// The final noise covariance in the data's units when every entry is a double there
+    /// (data near 1e160 have a covariance near 1e320, beyond them): None otherwise.
+    pub fn representable_noise_cov(&self) -> Option<&DMatrix<f64>> {
+        let (_, _, noise) = self.model();
+        crate::scaling::representable(&self.scaled_noise, noise).then_some(noise)
+    }
+
+    /// The factors the data were scaled by for the estimation (powers of two, channels
+    /// [y; u]; see [`crate::scaling`]).
+    pub fn scaling(&self) -> &Scaling {
+        &self.scaling
+    }
+
+    /// The estimate made in the units of `scaling`'s scaled data, in the data's units.
+    fn into_units(mut self, scaling: Scaling) -> Result<Estimate> {
+        let id = &mut self.subspace;
+        (id.model, id.k) = scaling.model_from_scaled(&id.model, &id.k, 1.0)?;
+        id.noise_cov = scaling.covariance_from_scaled(&id.noise_cov);
+        id.means = scaling.means_from_scaled(&id.means);
+        if let Some(r) = self.refined.as_mut() {
+            (r.model, r.k) = scaling.model_from_scaled(&r.model, &r.k, 1.0)?;
+            r.noise_cov = scaling.covariance_from_scaled(&r.noise_cov);
+        }
+        self.scaling = scaling;
+        Ok(self)
     }
 }
 
-/// Subspace estimate, automatic order and feedthrough, refinement (see the module docs).
+/// Subspace estimate, automatic order and feedthrough, refinement (see the module docs). The
+/// settings are checked first ([`subspace::check_options`]); the data are scaled by powers of
+/// two ([`crate::scaling`]) and the models converted back, so that the result does not depend
+/// on the data's units.
 pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Estimate> {
     if !(opts.holdout > 0.0 && opts.holdout < 1.0) {
         return Err(IdentError::Settings(format!(
@@ -188,7 +235,31 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
             opts.holdout
         )));
     }
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(IdentError::Settings(format!(
+            "sampling time must be positive, got {dt}"
+        )));
+    }
+    let (m, r) = data.channels();
+    subspace::check_options(m, r, &opts.subspace)?;
+    let scaling = Scaling::of(data)?;
+    if scaling.is_identity() {
+        return estimate_scaled(data, dt, opts);
+    }
+    estimate_scaled(&scaling.record(data)?, dt, opts)?.into_units(scaling)
+}
+
+/// [`estimate`] on data already scaled (all in the units of `data`).
+fn estimate_scaled(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Estimate> {
     let lens = data.lengths()?;
+    // A given past must fit the whole record and, when something is chosen on held-out data
+    // (the order, or D unless given), its estimation part: checked before any pass.
+    let (m, r) = data.channels();
+    subspace::check_given_past_fits(&lens, m, r, &opts.subspace)?;
+    if opts.subspace.order.is_none() || opts.feedthrough == Feedthrough::Auto {
+        let (head, _, _) = split_record(data, &lens, opts.holdout);
+        subspace::check_given_past_fits(&head.lengths()?, m, r, &opts.subspace)?;
+    }
     let mut choice = Choice {
         focus: String::new(),
         holdout: String::new(),
@@ -454,14 +525,21 @@ pub fn estimate(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result<Es
     if let (Some(z), Some(v)) = (zero, zero_val) {
         checked.push((z.model, z.k, z.means, v));
     }
-    Ok(Estimate {
+    let mut est = Estimate {
         focus,
+        scaled: (sub.model.clone(), sub.k.clone(), sub.means.clone()),
+        scaled_noise: sub.noise_cov.clone(),
         subspace: sub,
         refined,
         choice,
         feedthrough,
         checked,
-    })
+        scaling: Scaling::identity(m, r),
+    };
+    let (model, k, noise) = est.model();
+    let (scaled, scaled_noise) = ((model.clone(), k.clone(), est.subspace.means.clone()), noise.clone());
+    (est.scaled, est.scaled_noise) = (scaled, scaled_noise);
+    Ok(est)
 }
 
 /// Levenberg–Marquardt iterations of a candidate's refinement: enough to rank the candidates
@@ -731,9 +809,11 @@ fn head_factor(
     } else {
         cov
     };
+    // Orders up to what the largest past allows (n ≤ f·m and n ≤ p·(m + r)).
+    let most = (f * m).min(build * (m + r));
     let orders: Vec<usize> = match opts.subspace.order {
         Some(n) => vec![n],
-        None => (1..=opts.subspace.max_order).collect(),
+        None => (1..=opts.subspace.max_order.min(most)).collect(),
     };
     let mut best: Option<(f64, usize)> = None;
     for &p in &pasts {

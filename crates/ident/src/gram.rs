@@ -38,6 +38,7 @@ use crate::cov::{Accumulation, StackFactor};
 use crate::error::{IdentError, Result};
 use crate::pool::Pool;
 use crate::record::{Event, Record};
+use crate::scaling::Scaling;
 use nalgebra::DMatrix;
 use std::sync::mpsc::{channel, Receiver};
 
@@ -111,6 +112,8 @@ struct GramAccumulator {
     sumsq: Vec<f64>,
     means: Vec<Vec<f64>>,
     cancel: f64,
+    /// Largest |value| per channel (for the constant-channel test).
+    magnitudes: Vec<f64>,
 }
 
 impl GramAccumulator {
@@ -152,6 +155,7 @@ impl GramAccumulator {
             sumsq: vec![0.0; d],
             means: Vec::new(),
             cancel: 1.0,
+            magnitudes: vec![0.0; d],
         })
     }
 
@@ -194,6 +198,7 @@ impl GramAccumulator {
             }
             for c in 0..d {
                 let col = &mut self.buf[c * stride + base..c * stride + base + take];
+                self.magnitudes[c] = col.iter().fold(self.magnitudes[c], |a, v| a.max(v.abs()));
                 if self.t == 0 {
                     self.shift[c] = col[0];
                 }
@@ -362,7 +367,7 @@ impl GramAccumulator {
                 why: "no data".into(),
             });
         }
-        let scale = crate::cov::channel_scales(&self.sumsq, self.samples, &self.means, &self.names)?;
+        let scale = crate::cov::channel_scales(&self.sumsq, self.samples, &self.magnitudes, &self.names)?;
         let (d, q) = (self.d, self.l * self.d);
         let phi = DMatrix::from_fn(q, q, |i, j| self.gram[(i, j)] / (scale[i % d] * scale[j % d]));
         let growth = self.cancel * q as f64;
@@ -401,8 +406,23 @@ impl GramAccumulator {
 
 /// The Gram route over a record for past p and future f (one pass), without the acceptance
 /// check of [`crate::cov::accumulate_record`]: the factor (if Φ is numerically positive
-/// definite) and its error bound.
+/// definite) and its error bound. The record is scaled first ([`crate::scaling`]); the factor's
+/// scales and means are in its units.
 pub fn accumulate(data: &dyn Record, past: usize, future: usize) -> Result<GramFactor> {
+    crate::cov::check_record_windows(data, past, future)?;
+    let scaling = Scaling::of(data)?;
+    if scaling.is_identity() {
+        return accumulate_as_is(data, past, future);
+    }
+    let mut g = accumulate_as_is(&scaling.record(data)?, past, future)?;
+    if let Some(f) = g.factor.as_mut() {
+        crate::cov::factor_to_units(f, &scaling);
+    }
+    Ok(g)
+}
+
+/// [`accumulate`] on the record as it is (no scaling).
+pub(crate) fn accumulate_as_is(data: &dyn Record, past: usize, future: usize) -> Result<GramFactor> {
     let (m, r) = data.channels();
     let mut acc = GramAccumulator::new(m, r, past, future, data.names())?;
     data.pass(&mut |ev| match ev {

@@ -22,6 +22,8 @@
 //!   static output feedback, a plant under a washout controller) and their Monte Carlo;
 //! * [`record`] — [`Record`], a data source that can be passed over more than once (in memory
 //!   or in files), and [`record::Segment`], a range of its samples;
+//! * [`scaling`] — per-channel power-of-two scaling before any sum is formed, so that the
+//!   results do not depend on the data's units (1e160 or 1e-300 as well as 1);
 //! * [`validate`] — prediction and simulation fit, residual whiteness and input–residual
 //!   cross-correlation tests, stability, excitation;
 //! * [`compare`] — held-out validation on a [`Record`]: simulation fit from least-squares
@@ -46,6 +48,7 @@ pub mod pem;
 mod pool;
 pub mod qrupdate;
 pub mod record;
+pub mod scaling;
 pub mod subspace;
 pub mod validate;
 

@@ -38,6 +38,13 @@ pub trait Record: Sync {
     fn factor_memo(&self) -> Option<&crate::cov::FactorMemo> {
         None
     }
+    /// The largest |value| of each channel [outputs…, inputs…] (non-finite values ignored; 0
+    /// for a channel without samples): what [`crate::scaling::Scaling`] scales by. Default:
+    /// one pass; records that know them say so without one. An upper bound is enough (a
+    /// [`Segment`] gives its record's).
+    fn magnitudes(&self) -> Result<Vec<f64>> {
+        counted_magnitudes(self)
+    }
     /// Channel names [outputs…, inputs…] for messages (default y1…, u1…).
     fn names(&self) -> Vec<String> {
         let (m, r) = self.channels();
@@ -54,6 +61,17 @@ const BLOCK: usize = 1024;
 impl Record for [IoData] {
     fn channels(&self) -> (usize, usize) {
         self.first().map_or((0, 0), |d| (d.noutputs(), d.ninputs()))
+    }
+    fn magnitudes(&self) -> Result<Vec<f64>> {
+        let (m, r) = self.channels();
+        let mut mags = vec![0.0f64; m + r];
+        for e in self {
+            for (c, g) in mags.iter_mut().enumerate() {
+                let col = if c < m { e.y.column(c) } else { e.u.column(c - m) };
+                *g = col.iter().filter(|v| v.is_finite()).fold(*g, |a, v| a.max(v.abs()));
+            }
+        }
+        Ok(mags)
     }
     fn lengths(&self) -> Result<Vec<usize>> {
         Ok(self.iter().map(|e| e.len()).filter(|&n| n > 0).collect())
@@ -100,6 +118,9 @@ impl Record for &[IoData] {
     fn lengths(&self) -> Result<Vec<usize>> {
         (**self).lengths()
     }
+    fn magnitudes(&self) -> Result<Vec<f64>> {
+        (**self).magnitudes()
+    }
     fn pass(&self, sink: &mut dyn FnMut(Event<'_>) -> Result<()>) -> Result<()> {
         (**self).pass(sink)
     }
@@ -114,6 +135,9 @@ impl Record for Vec<IoData> {
     }
     fn lengths(&self) -> Result<Vec<usize>> {
         self.as_slice().lengths()
+    }
+    fn magnitudes(&self) -> Result<Vec<f64>> {
+        self.as_slice().magnitudes()
     }
     fn pass(&self, sink: &mut dyn FnMut(Event<'_>) -> Result<()>) -> Result<()> {
         self.as_slice().pass(sink)
@@ -134,6 +158,10 @@ impl Record for Segment<'_> {
     }
     fn names(&self) -> Vec<String> {
         self.record.names()
+    }
+    /// The record's (an upper bound), without a pass.
+    fn magnitudes(&self) -> Result<Vec<f64>> {
+        self.record.magnitudes()
     }
     /// From the record's lengths, without a pass.
     fn lengths(&self) -> Result<Vec<usize>> {
@@ -199,6 +227,27 @@ fn counted_lengths<R: Record + ?Sized>(record: &R) -> Result<Vec<usize>> {
         out.push(cur);
     }
     Ok(out)
+}
+
+/// The largest finite |value| per channel by a pass (the default of [`Record::magnitudes`]).
+fn counted_magnitudes<R: Record + ?Sized>(record: &R) -> Result<Vec<f64>> {
+    let (m, r) = record.channels();
+    let mut mags = vec![0.0f64; m + r];
+    record.pass(&mut |ev| {
+        if let Event::Samples { y, u } = ev {
+            let rows = whole_samples(y, u, m, r)?;
+            for t in 0..rows {
+                let sample = y[t * m..(t + 1) * m].iter().chain(&u[t * r..(t + 1) * r]);
+                for (g, v) in mags.iter_mut().zip(sample) {
+                    if v.is_finite() {
+                        *g = g.max(v.abs());
+                    }
+                }
+            }
+        }
+        Ok(())
+    })?;
+    Ok(mags)
 }
 
 /// A consumer of a pass, one sample at a time.

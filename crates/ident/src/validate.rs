@@ -89,6 +89,29 @@ pub struct Validator {
     time: f64,
 }
 
+/// The most residual lags the tests take (their sums hold (m + r)·L numbers and cost
+/// m·r·L flops per sample; the Ljung–Box test is meant for L ≪ N).
+pub const MAX_LAGS: usize = 10_000;
+
+/// The residual lags L checked: 1 ≤ L ≤ [`MAX_LAGS`] (with no lag the tests would pass
+/// without testing anything).
+pub fn check_lags(lags: usize) -> Result<()> {
+    if lags == 0 {
+        return Err(IdentError::Settings(
+            "the residual tests need at least 1 lag, got 0".into(),
+        ));
+    }
+    if lags > MAX_LAGS {
+        return Err(IdentError::TooLarge {
+            what: "the number of residual lags".into(),
+            value: lags.to_string(),
+            limit: MAX_LAGS,
+            why: "the residual tests are meant for lags far below the number of samples".into(),
+        });
+    }
+    Ok(())
+}
+
 /// Samples per block of [`Validator::push_rows`].
 const VALIDATE_BLOCK: usize = 1024;
 
@@ -197,6 +220,7 @@ impl Validator {
         lags: usize,
         tail_len: usize,
     ) -> Result<Self> {
+        check_lags(lags)?;
         let (n, m, r) = (model.nstates(), model.noutputs(), model.ninputs());
         if k.shape() != (n, m) {
             return Err(IdentError::Dimension(format!(
@@ -595,6 +619,7 @@ impl ResidualSums {
             done.flush();
             return done.finish();
         }
+        check_lags(self.lags)?;
         let n = self.n;
         if n <= self.lags + 1 {
             return Err(IdentError::TooShort {
@@ -707,7 +732,50 @@ pub fn validate(
 }
 
 /// Validates a model on a record (one pass), keeping the last `tail_len` samples for plots.
+/// The lags and the sample count are checked before anything is allocated; the record is
+/// scaled by powers of two ([`crate::scaling`]) and the plot tail converted back, so that the
+/// sums do not overflow whatever the data's units.
 pub fn validate_record(
+    model: &StateSpace,
+    k: &DMatrix<f64>,
+    means: Vec<Vec<f64>>,
+    data: &dyn Record,
+    lags: usize,
+    tail_len: usize,
+) -> Result<Validation> {
+    check_lags(lags)?;
+    let samples: usize = data.lengths()?.iter().sum();
+    if samples <= lags + 1 {
+        return Err(IdentError::TooShort {
+            have: samples,
+            need: lags + 2,
+            why: "residual tests".into(),
+        });
+    }
+    let scaling = crate::scaling::Scaling::of(data)?;
+    if scaling.is_identity() {
+        return validate_as_is(model, k, means, data, lags, tail_len);
+    }
+    let (ms, ks, _) = scaling.model_to_scaled(model, Some(k))?;
+    let ks = ks.unwrap_or_else(|| k.clone());
+    let mut v = validate_as_is(
+        &ms,
+        &ks,
+        scaling.means_to_scaled(&means),
+        &scaling.record(data)?,
+        lags,
+        tail_len,
+    )?;
+    for s in &mut v.tail {
+        s.1 = scaling.outputs_from_scaled(&s.1);
+        s.2 = scaling.outputs_from_scaled(&s.2);
+        s.3 = scaling.outputs_from_scaled(&s.3);
+    }
+    Ok(v)
+}
+
+/// [`validate_record`] on the record as it is.
+fn validate_as_is(
     model: &StateSpace,
     k: &DMatrix<f64>,
     means: Vec<Vec<f64>>,

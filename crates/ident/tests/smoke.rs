@@ -87,5 +87,7 @@ fn ssarx_recovers_a_closed_loop_plant_and_its_order() {
 
 /// Held-out validation (`washout_ident::compare`), in this binary: tests/compare/mod.rs.
 mod compare;
+/// Sizes, files, names and units that used to crash or be misread: tests/hardening/mod.rs.
+mod hardening;
 mod measured;
 mod open_loop;

@@ -219,6 +219,113 @@ fn compare_plot_is_written_and_not_replaced_without_force() {
     let bad = dir.path().join("cmp.pdf");
     let (code, _, err) = run(&args(&missing, &files, &flags, &["--plot", bad.to_str().unwrap()]));
     assert_eq!(code, 2);
-    assert!(err.contains("unsupported plot file extension"), "{err}");
+    assert!(err.contains("extension"), "{err}");
     assert!(!bad.exists());
+}
+
+/// Counts, horizons and sampling times of 0, NaN or beyond the limits, and data or model
+/// paths that are not regular files, are refused at once with exit 2 and one line.
+#[test]
+fn compare_refuses_bad_numbers_and_files_at_once() {
+    let doc = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let (model, files, flags) = write_case(dir.path(), case(&doc, "siso_k"));
+    let fifo = dir.path().join("fifo.csv");
+    let have_fifo = Command::new("mkfifo").arg(&fifo).status().is_ok_and(|s| s.success());
+    let folder = dir.path().to_path_buf();
+    let dup = dir.path().join("dup.csv");
+    std::fs::write(&dup, "t,u1,y1,y1\n0,1,2,3\n").unwrap();
+    let mut cases: Vec<(Vec<&str>, &str)> = vec![
+        (args(&model, &files, &flags, &["--lags", "0"]), "--lags"),
+        (args(&model, &files, &flags, &["--lags", "1000000000"]), "residual lags"),
+        (args(&model, &files, &flags, &["--horizon", "0"]), "--horizon"),
+        (
+            args(&model, &files, &flags, &["--horizon", "1,1000000000"]),
+            "--horizon 1000000000",
+        ),
+        (args(&model, &files, &flags, &["--horizon", "-3"]), "-3"),
+        (args(&model, &files, &flags, &["--dt", "0"]), "--dt"),
+        (args(&model, &files, &flags, &["--dt", "NaN"]), "--dt"),
+        (args(&model, &files, &flags, &["--dt=-1"]), "--dt"),
+        (args(&folder, &files, &flags, &[]), "not a regular file"),
+    ];
+    let devzero = [PathBuf::from("/dev/zero")];
+    let folders = [folder.clone()];
+    let dups = [dup.clone()];
+    let fifos = [fifo.clone()];
+    cases.push((args(&model, &devzero, &flags, &[]), "not a regular file (a device)"));
+    cases.push((args(&model, &folders, &flags, &[]), "not a regular file (a folder)"));
+    cases.push((
+        args(&model, &dups, &flags, &[]),
+        "column `y1` appears twice in the header (columns 3 and 4)",
+    ));
+    if have_fifo {
+        cases.push((args(&model, &fifos, &flags, &[]), "not a regular file (a FIFO)"));
+    }
+    for (a, needle) in cases {
+        let start = std::time::Instant::now();
+        let (code, _, err) = run(&a);
+        assert_eq!(code, 2, "{a:?}: {err}");
+        assert!(
+            err.starts_with("error: ") && err.trim_end().lines().count() == 1,
+            "{a:?}: {err}"
+        );
+        assert!(err.contains(needle), "{a:?}: expected `{needle}` in {err}");
+        assert!(start.elapsed() < std::time::Duration::from_secs(5), "{a:?}");
+    }
+}
+
+/// The same model on its data in units 1e160 times larger (u and y alike: the same transfer
+/// functions) gives the same fits as on the data as they are (the reference), and the means
+/// and initial states 1e160 times larger; the same for 1e-300.
+#[test]
+fn compare_on_scaled_data_gives_the_same_fits() {
+    let doc = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let (model, files, flags) = write_case(dir.path(), case(&doc, "siso_k"));
+    let json = |files: &[PathBuf]| -> Value {
+        let (code, out, err) = run(&args(&model, files, &flags, &["--json", "--horizon", "1,3"]));
+        assert_eq!(code, 0, "{err}");
+        serde_json::from_str(&out).unwrap()
+    };
+    let base = json(&files);
+    for f in [1e160, 1e-300] {
+        let scaled: Vec<PathBuf> = files
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let text = std::fs::read_to_string(p).unwrap();
+                let mut lines = text.lines();
+                let mut out = format!("{}\n", lines.next().unwrap());
+                for l in lines {
+                    let v: Vec<f64> = l.split(',').map(|c| c.parse().unwrap()).collect();
+                    let cells: Vec<String> = std::iter::once(format!("{}", v[0]))
+                        .chain(v[1..].iter().map(|x| format!("{:e}", x * f)))
+                        .collect();
+                    out.push_str(&(cells.join(",") + "\n"));
+                }
+                let q = dir.path().join(format!("scaled_{i}.csv"));
+                std::fs::write(&q, out).unwrap();
+                q
+            })
+            .collect();
+        let j = json(&scaled);
+        let num = |v: &Value| v.as_f64().unwrap();
+        assert!(
+            (num(&j["simulation_fit"][0]) - num(&base["simulation_fit"][0])).abs() < 1e-7,
+            "x{f:e}"
+        );
+        for h in ["1", "3"] {
+            let (a, b) = (num(&j["prediction_fit"][h][0]), num(&base["prediction_fit"][h][0]));
+            assert!((a - b).abs() < 1e-7, "x{f:e}: {h}-step {a} vs {b}");
+        }
+        assert_eq!(j["residual_white"], base["residual_white"]);
+        let (m, m0) = (num(&j["means"][0][0]), num(&base["means"][0][0]));
+        assert!(
+            (m / f - m0).abs() < 1e-9 * m0.abs().max(1e-3),
+            "x{f:e}: mean {m} vs {m0}"
+        );
+        let (x, x0) = (num(&j["x0"][0][0]), num(&base["x0"][0][0]));
+        assert!((x / f - x0).abs() < 1e-6 * x0.abs().max(1.0), "x{f:e}: x0 {x} vs {x0}");
+    }
 }

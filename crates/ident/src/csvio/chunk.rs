@@ -10,7 +10,7 @@
 //! ([`super::cell_text`]) and parsed by `fast_float2`. The time column must increase. The first fault stops the chunk: only the first one in file
 //! order is reported.
 
-use super::cell_text;
+use super::{cell_text, MAX_LINE_BYTES};
 
 /// The columns to keep: `cols` = output columns then input columns (m of them outputs).
 #[derive(Debug, Clone)]
@@ -88,6 +88,8 @@ pub(crate) enum Fault {
     },
     /// The time does not increase: `before` then `t`.
     Time { before: f64, t: f64 },
+    /// The line is longer than [`MAX_LINE_BYTES`].
+    Long,
 }
 
 /// The time column of the parsed rows of a chunk.
@@ -113,6 +115,8 @@ pub(crate) struct Parsed {
     pub lines: usize,
     pub steps: Option<Steps>,
     pub fault: Option<(usize, Fault)>,
+    /// Largest |value| of each selected channel (outputs, inputs) over the parsed rows.
+    pub magnitudes: Vec<f64>,
 }
 
 /// A cell's number: `Err(finite)` when it is not a (finite) number.
@@ -147,7 +151,7 @@ pub(crate) fn parse(bytes: &[u8], lay: &Layout) -> Parsed {
     while pos < bytes.len() {
         let this = line;
         line += 1;
-        if let Some(next) = fast_row(bytes, pos, &need, &mut values) {
+        if let Some(next) = fast_row(bytes, pos, &need, &mut values).filter(|&next| next - pos <= MAX_LINE_BYTES) {
             let t = lay.time.map(|tc| values[tc]);
             let step_ok = match (t, &mut steps) {
                 (None, _) => true,
@@ -184,6 +188,10 @@ pub(crate) fn parse(bytes: &[u8], lay: &Layout) -> Parsed {
         let end = memchr::memchr(b'\n', &bytes[pos..]).map_or(bytes.len(), |i| pos + i);
         let text = &bytes[pos..end];
         pos = end + 1;
+        if text.len() > MAX_LINE_BYTES {
+            out.fault = Some((this, Fault::Long));
+            break;
+        }
         if text.iter().all(u8::is_ascii_whitespace) {
             continue;
         }
@@ -269,7 +277,24 @@ pub(crate) fn parse(bytes: &[u8], lay: &Layout) -> Parsed {
     out.u.truncate(out.rows * (nsel - m));
     out.lines = line;
     out.steps = steps;
+    out.magnitudes = vec![0.0; nsel];
+    let (my, mu) = out.magnitudes.split_at_mut(m);
+    largest(&out.y, my);
+    largest(&out.u, mu);
     out
+}
+
+/// The largest |value| per column of row-major `values` (as many columns as `mags`), into
+/// `mags`.
+fn largest(values: &[f64], mags: &mut [f64]) {
+    if mags.is_empty() {
+        return;
+    }
+    for row in values.chunks_exact(mags.len()) {
+        for (g, v) in mags.iter_mut().zip(row) {
+            *g = g.max(v.abs());
+        }
+    }
 }
 
 #[cfg(test)]

@@ -5,6 +5,13 @@
 //! must be uniform). Blank lines are skipped (they still count as rows); anything else that is
 //! not a number is an error naming the row (1-based, the header is row 1) and the column.
 //!
+//! Refused before anything is parsed: a path that is not a regular file (a directory, a FIFO,
+//! a device such as /dev/zero — checked from its metadata, before it is opened, so that a FIFO
+//! cannot block), a selected name or `t` that appears twice in the header (both positions
+//! named), a name selected twice, an empty name. Refused while reading: a line (header or
+//! data) longer than [`MAX_LINE_BYTES`], so that a file of one endless line cannot exhaust
+//! memory. A UTF-8 byte-order mark before the header is skipped.
+//!
 //! Two readers of the same format:
 //!
 //! * [`CsvRecord`] — what the commands use: each file is read **once**, split at line ends
@@ -33,6 +40,107 @@ pub use stream::{read_csv, CsvStream};
 use crate::error::{IdentError, Result};
 use std::path::Path;
 
+/// The longest line (header or data row, without its line end) the readers accept: far above
+/// any row of numbers (a thousand columns of 25-digit numbers is 26 kB), small enough that a
+/// file without line ends cannot exhaust memory.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// Opens `path` for reading after checking, from its metadata (before opening, so that a FIFO
+/// cannot block), that it is a regular file.
+pub(crate) fn open_regular(path: &Path) -> Result<std::fs::File> {
+    let meta = std::fs::metadata(path).map_err(|e| IdentError::Csv(format!("{}: cannot open: {e}", path.display())))?;
+    if !meta.is_file() {
+        let kind = file_kind(&meta);
+        return Err(IdentError::Csv(format!(
+            "{}: not a regular file ({kind}); give a CSV file",
+            path.display()
+        )));
+    }
+    std::fs::File::open(path).map_err(|e| IdentError::Csv(format!("{}: cannot open: {e}", path.display())))
+}
+
+/// What a path that is not a regular file is, in words.
+fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_char_device() {
+            return "a character device";
+        }
+        if t.is_block_device() {
+            return "a block device";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    if meta.is_dir() {
+        "a directory"
+    } else {
+        "not a file"
+    }
+}
+
+/// The error of a line longer than [`MAX_LINE_BYTES`] at `row`.
+pub(crate) fn long_line_error(path: &Path, row: usize) -> IdentError {
+    IdentError::Csv(format!(
+        "{}: row {row} is longer than {MAX_LINE_BYTES} bytes (is this a CSV file with line ends?)",
+        path.display()
+    ))
+}
+
+/// Text from a file or the command line as it is shown in a message: control characters
+/// escaped (no line break or terminal sequence reaches the one-line error), at most 40
+/// characters.
+pub(crate) fn shown(text: &[u8]) -> String {
+    let s = String::from_utf8_lossy(text);
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i == 40 {
+            out.push('…');
+            break;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The selected names must be non-empty and distinct (a column used twice would be fitted to
+/// itself). Both readers check it first; callers may check it before opening anything.
+pub fn check_selection(inputs: &[String], outputs: &[String]) -> Result<()> {
+    let all: Vec<(&str, String)> = outputs
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.as_str(), format!("output {}", i + 1)))
+        .chain(
+            inputs
+                .iter()
+                .enumerate()
+                .map(|(j, n)| (n.as_str(), format!("input {}", j + 1))),
+        )
+        .collect();
+    for (k, (name, role)) in all.iter().enumerate() {
+        if name.is_empty() {
+            return Err(IdentError::Settings(format!("the name of {role} is empty")));
+        }
+        if let Some((_, first)) = all[..k].iter().find(|(n, _)| n == name) {
+            return Err(IdentError::Settings(format!(
+                "column `{}` is selected twice (as {first} and as {role})",
+                shown(name.as_bytes())
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// The columns a reader keeps: outputs and inputs by name (in the order asked for), the
 /// optional time column, and the number of fields of every row.
 #[derive(Debug, Clone)]
@@ -47,11 +155,13 @@ impl Columns {
     /// Finds the named columns in the header line `first` (the file's first line, newline
     /// included or not) of `path`.
     pub(crate) fn from_header(path: &Path, first: &[u8], inputs: &[String], outputs: &[String]) -> Result<Columns> {
+        let first = first.strip_prefix(b"\xef\xbb\xbf").unwrap_or(first);
+        // Names as bytes: a header in another encoding still has its ASCII names.
         let header = csv::ReaderBuilder::new()
             .has_headers(true)
             .trim(csv::Trim::All)
             .from_reader(first)
-            .headers()
+            .byte_headers()
             .map_err(|e| IdentError::Csv(format!("{}: cannot read the header: {e}", path.display())))?
             .clone();
         if header.is_empty() || header.iter().all(|h| h.is_empty()) {
@@ -60,12 +170,38 @@ impl Columns {
                 path.display()
             )));
         }
-        let find = |name: &str| -> Result<usize> {
-            header.iter().position(|h| h == name).ok_or_else(|| {
-                IdentError::Csv(format!(
-                    "{}: no column `{name}` (columns: {})",
+        // A selected name (or `t`) twice in the header: which one is meant is a guess.
+        let unique = |name: &str| -> Result<Option<usize>> {
+            let mut at = header
+                .iter()
+                .enumerate()
+                .filter(|(_, h)| *h == name.as_bytes())
+                .map(|(i, _)| i);
+            let first = at.next();
+            if let (Some(a), Some(b)) = (first, at.next()) {
+                return Err(IdentError::Csv(format!(
+                    "{}: column `{}` appears twice in the header (columns {} and {}); rename one",
                     path.display(),
-                    header.iter().collect::<Vec<_>>().join(", ")
+                    shown(name.as_bytes()),
+                    a + 1,
+                    b + 1
+                )));
+            }
+            Ok(first)
+        };
+        let find = |name: &str| -> Result<usize> {
+            unique(name)?.ok_or_else(|| {
+                let names: Vec<String> = header.iter().take(20).map(shown).collect();
+                let more = if header.len() > 20 {
+                    format!(", … ({} columns)", header.len())
+                } else {
+                    String::new()
+                };
+                IdentError::Csv(format!(
+                    "{}: no column `{}` (columns: {}{more})",
+                    path.display(),
+                    shown(name.as_bytes()),
+                    names.join(", ")
                 ))
             })
         };
@@ -84,7 +220,7 @@ impl Columns {
             ncols: header.len(),
             outputs,
             inputs,
-            time: header.iter().position(|h| h == "t"),
+            time: unique("t")?,
         })
     }
 }
@@ -99,7 +235,8 @@ pub(crate) fn cell_text(raw: &[u8]) -> &[u8] {
 
 /// The error of a cell that is not a number (`finite` false: a number, but not finite).
 pub(crate) fn cell_error(path: &Path, row: usize, column: &str, text: &[u8], finite: bool) -> IdentError {
-    let s = std::str::from_utf8(text).unwrap_or("<not UTF-8>");
+    let s = shown(text);
+    let column = shown(column.as_bytes());
     IdentError::Csv(if finite {
         format!(
             "{}: row {row}, column `{column}`: `{s}` is not a number",
@@ -133,7 +270,14 @@ pub(crate) fn uniform_step(
         return Ok(None);
     }
     let dt = (last - first) / (samples - 1) as f64;
-    if dt_max - dt_min > 1e-6 * dt.max(1e-12) + 1e-9 {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(IdentError::Csv(format!(
+            "{}: the `t` column gives no usable sampling time (from {first} to {last} s in {samples} samples); pass --dt",
+            path.display()
+        )));
+    }
+    let spread = dt_max - dt_min;
+    if spread.is_nan() || spread > 1e-6 * dt.max(1e-12) + 1e-9 {
         return Err(IdentError::Csv(format!(
             "{}: the `t` column is not uniformly spaced (steps from {dt_min} to {dt_max} s); resample or pass --dt",
             path.display()

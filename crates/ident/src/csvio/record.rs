@@ -20,7 +20,8 @@
 //! of the process while it is read, and the text is several times larger than the numbers.
 
 use super::chunk::{self, Fault, Layout, Parsed};
-use super::{cell_error, time_error, uniform_step, Columns};
+use super::MAX_LINE_BYTES;
+use super::{cell_error, check_selection, long_line_error, open_regular, time_error, uniform_step, Columns};
 use crate::error::{IdentError, Result};
 use crate::record::{Event, Record};
 use std::collections::BTreeMap;
@@ -86,6 +87,8 @@ pub struct CsvRecord {
     spilled: u64,
     in_memory: usize,
     memo: crate::cov::FactorMemo,
+    /// Largest |value| per channel [y; u] over all files.
+    magnitudes: Vec<f64>,
 }
 
 /// Where parsed chunks go: memory up to the budget, then the spill file.
@@ -130,6 +133,7 @@ struct FileRead {
     samples: usize,
     blocks: Vec<Block>,
     time_step: Option<f64>,
+    magnitudes: Vec<f64>,
 }
 
 impl CsvRecord {
@@ -158,6 +162,7 @@ impl CsvRecord {
         if paths.is_empty() {
             return Err(IdentError::Settings("no data files".into()));
         }
+        check_selection(inputs, outputs)?;
         let threads = match opts.threads {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, 8),
             t => t,
@@ -170,6 +175,7 @@ impl CsvRecord {
             bytes: Vec::new(),
         };
         let mut experiments = Vec::with_capacity(paths.len());
+        let mut magnitudes = vec![0.0f64; outputs.len() + inputs.len()];
         for path in paths {
             let read = read_file(
                 path,
@@ -180,6 +186,9 @@ impl CsvRecord {
                 opts.chunk_bytes.max(1),
                 &mut store,
             )?;
+            for (g, v) in magnitudes.iter_mut().zip(&read.magnitudes) {
+                *g = g.max(*v);
+            }
             experiments.push(Experiment {
                 path: path.clone(),
                 samples: read.samples,
@@ -197,6 +206,7 @@ impl CsvRecord {
             in_memory: store.in_memory,
             memo: Default::default(),
             spill: store.file.map(Mutex::new),
+            magnitudes,
         })
     }
 
@@ -235,6 +245,10 @@ impl Record for CsvRecord {
     }
     fn factor_memo(&self) -> Option<&crate::cov::FactorMemo> {
         Some(&self.memo)
+    }
+    /// Known from the parsing, without a pass.
+    fn magnitudes(&self) -> Result<Vec<f64>> {
+        Ok(self.magnitudes.clone())
     }
     fn pass(&self, sink: &mut dyn FnMut(Event<'_>) -> Result<()>) -> Result<()> {
         let (m, r) = (self.m, self.r);
@@ -302,13 +316,15 @@ fn fill(file: &mut File, buf: &mut Vec<u8>, want: usize, path: &Path) -> Result<
 
 /// The next chunk of whole lines: `carry` (the rest of the previous read) and more of the
 /// file, cut after the last newline; the part after it stays in `carry`. Empty at the end.
+/// None when the line that starts the chunk grows beyond [`MAX_LINE_BYTES`] without a line
+/// end (the chunk is then one partial line; the caller reports it after the earlier chunks).
 fn next_chunk(
     file: &mut File,
     carry: &mut Vec<u8>,
     spare: Option<Vec<u8>>,
     size: usize,
     path: &Path,
-) -> Result<Vec<u8>> {
+) -> Result<Option<Vec<u8>>> {
     let mut buf = spare.unwrap_or_default();
     buf.clear();
     buf.extend_from_slice(carry);
@@ -317,14 +333,18 @@ fn next_chunk(
     loop {
         let more = fill(file, &mut buf, want, path)?;
         if !more {
-            return Ok(buf);
+            return Ok(Some(buf));
         }
         if let Some(nl) = memchr::memrchr(b'\n', &buf) {
             carry.extend_from_slice(&buf[nl + 1..]);
             buf.truncate(nl + 1);
-            return Ok(buf);
+            return Ok(Some(buf));
         }
-        want = buf.len() * 2; // a line longer than the chunk
+        if buf.len() > MAX_LINE_BYTES {
+            return Ok(None);
+        }
+        // A line longer than the chunk: read on, up to just past the longest line accepted.
+        want = (buf.len() * 2).min(MAX_LINE_BYTES + 1).max(buf.len() + 1);
     }
 }
 
@@ -338,7 +358,7 @@ fn read_file(
     chunk_bytes: usize,
     store: &mut Store,
 ) -> Result<FileRead> {
-    let mut file = File::open(path).map_err(|e| IdentError::Csv(format!("{}: cannot open: {e}", path.display())))?;
+    let mut file = open_regular(path)?;
     // The header: the bytes up to the first newline.
     let mut carry = Vec::new();
     let header_end = loop {
@@ -350,7 +370,14 @@ fn read_file(
         if !more {
             break carry.len();
         }
+        if carry.len() > MAX_LINE_BYTES {
+            return Err(long_line_error(path, 1));
+        }
     };
+    let header_len = carry[..header_end].strip_suffix(b"\n").map_or(header_end, |h| h.len());
+    if header_len > MAX_LINE_BYTES {
+        return Err(long_line_error(path, 1));
+    }
     let cols = Columns::from_header(path, &carry[..header_end], inputs, outputs)?;
     carry.drain(..header_end);
     let layout = Arc::new(Layout {
@@ -369,6 +396,7 @@ fn read_file(
         t_last: None,
         dt_min: f64::INFINITY,
         dt_max: 0.0,
+        magnitudes: vec![0.0; outputs.len() + inputs.len()],
     };
     std::thread::scope(|s| -> Result<()> {
         let (job_tx, job_rx) = channel::<(usize, Vec<u8>)>();
@@ -384,9 +412,16 @@ fn read_file(
         let mut pending: BTreeMap<usize, Parsed> = BTreeMap::new();
         let mut spare: Vec<Vec<u8>> = Vec::new();
         let mut eof = false;
+        // A line without end beyond MAX_LINE_BYTES: reported once the chunks before it are
+        // taken back (an earlier error comes first, as in the line reader).
+        let mut long_line = false;
         loop {
             while !eof && in_flight < in_flight_max {
-                let buf = next_chunk(&mut file, &mut carry, spare.pop(), chunk_bytes, path)?;
+                let Some(buf) = next_chunk(&mut file, &mut carry, spare.pop(), chunk_bytes, path)? else {
+                    eof = true;
+                    long_line = true;
+                    break;
+                };
                 if buf.is_empty() {
                     eof = true;
                     break;
@@ -398,6 +433,9 @@ fn read_file(
                 in_flight += 1;
             }
             if in_flight == 0 {
+                if long_line {
+                    return Err(long_line_error(path, acc.row + 1));
+                }
                 return Ok(());
             }
             let (i, parsed, buf) = receive(&res_rx)?;
@@ -418,6 +456,7 @@ fn read_file(
         samples: acc.samples,
         blocks: acc.blocks,
         time_step,
+        magnitudes: acc.magnitudes,
     })
 }
 
@@ -473,6 +512,8 @@ struct Merge<'a> {
     t_last: Option<f64>,
     dt_min: f64,
     dt_max: f64,
+    /// Largest |value| per channel of the committed chunks.
+    magnitudes: Vec<f64>,
 }
 
 impl Merge<'_> {
@@ -508,10 +549,14 @@ impl Merge<'_> {
                     cell_error(self.path, row, channel_name(cols, *channel), text, *finite)
                 }
                 Fault::Time { before, t } => time_error(self.path, row, *before, *t),
+                Fault::Long => long_line_error(self.path, row),
             });
         }
         self.row += p.lines;
         self.samples += p.rows;
+        for (g, v) in self.magnitudes.iter_mut().zip(&p.magnitudes) {
+            *g = g.max(*v);
+        }
         if p.rows > 0 {
             self.blocks.push(store.put(p.y, p.u, p.rows)?);
         }

@@ -1,7 +1,8 @@
 //! The line-by-line reader: one sample at a time, the standard library's float parser (the
 //! reference implementation of the format; [`super::CsvRecord`] is the fast one).
 
-use super::{cell_error, cell_text, time_error, uniform_step, Columns};
+use super::MAX_LINE_BYTES;
+use super::{cell_error, cell_text, check_selection, long_line_error, open_regular, time_error, uniform_step, Columns};
 use crate::data::IoData;
 use crate::error::{IdentError, Result};
 use nalgebra::DMatrix;
@@ -29,12 +30,15 @@ pub struct CsvStream {
 impl CsvStream {
     /// Opens `path` and finds the named input and output columns in its header.
     pub fn open(path: &Path, inputs: &[String], outputs: &[String]) -> Result<Self> {
-        let file =
-            std::fs::File::open(path).map_err(|e| IdentError::Csv(format!("{}: cannot open: {e}", path.display())))?;
+        check_selection(inputs, outputs)?;
+        let file = open_regular(path)?;
         let mut reader = std::io::BufReader::with_capacity(1 << 20, file);
         let mut first = Vec::new();
-        std::io::BufRead::read_until(&mut reader, b'\n', &mut first)
+        read_line(&mut reader, &mut first)
             .map_err(|e| IdentError::Csv(format!("{}: cannot read the header: {e}", path.display())))?;
+        if first.len() > MAX_LINE_BYTES && first.last() != Some(&b'\n') {
+            return Err(long_line_error(path, 1));
+        }
         let Columns {
             ncols,
             outputs,
@@ -71,12 +75,15 @@ impl CsvStream {
     pub fn next_sample(&mut self, y: &mut [f64], u: &mut [f64]) -> Result<bool> {
         loop {
             self.line.clear();
-            let got = std::io::BufRead::read_until(&mut self.reader, b'\n', &mut self.line)
+            let got = read_line(&mut self.reader, &mut self.line)
                 .map_err(|e| IdentError::Csv(format!("{}: row {}: {e}", self.path.display(), self.row + 1)))?;
             if got == 0 {
                 return Ok(false);
             }
             self.row += 1;
+            if got > MAX_LINE_BYTES && self.line.last() != Some(&b'\n') {
+                return Err(long_line_error(&self.path, self.row));
+            }
             let text = self.line.trim_ascii();
             if text.is_empty() {
                 continue; // blank lines (at the end) are fine
@@ -152,6 +159,12 @@ impl CsvStream {
     pub fn samples(&self) -> usize {
         self.samples
     }
+}
+
+/// Reads one line into `buf` (its line end included), at most [`MAX_LINE_BYTES`] + 1 bytes:
+/// more than [`MAX_LINE_BYTES`] without a line end is a line that is too long.
+fn read_line(reader: &mut impl std::io::BufRead, buf: &mut Vec<u8>) -> std::io::Result<usize> {
+    std::io::BufRead::read_until(&mut std::io::Read::take(reader, MAX_LINE_BYTES as u64 + 1), b'\n', buf)
 }
 
 /// Reads a whole file into memory (for small data sets; large ones should be streamed).

@@ -37,6 +37,7 @@ mod pass;
 
 use crate::error::{IdentError, Result};
 use crate::record::Record;
+use crate::scaling::{Scaled, Scaling};
 use crate::validate::Feedback;
 use nalgebra::{DMatrix, DVector};
 use param::{Free, Inner};
@@ -126,8 +127,33 @@ pub struct Refined {
 /// `means` are the per-experiment channel means [y; u] the model's deviations are taken from
 /// (those of the identification); None: each experiment's own mean. Errors are about the
 /// data or the sizes; a refinement that cannot improve returns the starting model with
-/// [`Status::Kept`].
+/// [`Status::Kept`]. The data are scaled by powers of two first ([`crate::scaling`]; the
+/// model, means and results converted exactly), so that no sum overflows whatever their units.
 pub fn refine(
+    model: &StateSpace,
+    k: Option<&DMatrix<f64>>,
+    data: &dyn Record,
+    means: Option<&[Vec<f64>]>,
+    opts: &RefineOptions,
+) -> Result<Refined> {
+    check_channels(model, data)?;
+    let scaling = Scaling::of(data)?;
+    if scaling.is_identity() {
+        return refine_as_is(model, k, data, means, opts);
+    }
+    let (ms, ks, t) = scaling.model_to_scaled(model, k)?;
+    let means = means.map(|mu| scaling.means_to_scaled(mu));
+    let mut r = refine_as_is(&ms, ks.as_ref(), &scaling.record(data)?, means.as_deref(), opts)?;
+    (r.model, r.k) = scaling.model_from_scaled(&r.model, &r.k, t)?;
+    r.noise_cov = scaling.covariance_from_scaled(&r.noise_cov);
+    for x in &mut r.x0 {
+        *x /= t;
+    }
+    Ok(r)
+}
+
+/// [`refine`] on the record as it is.
+fn refine_as_is(
     model: &StateSpace,
     k: Option<&DMatrix<f64>>,
     data: &dyn Record,
@@ -352,6 +378,9 @@ pub struct Evaluation {
 /// centred on its own mean.
 pub struct Evaluator<'a> {
     data: &'a dyn Record,
+    /// The record scaled by powers of two when its units need it ([`crate::scaling`]); the
+    /// models are converted to its units.
+    scaled: Option<Scaled<'a>>,
     units: Units,
     ex: usize,
     samples: usize,
@@ -359,13 +388,32 @@ pub struct Evaluator<'a> {
 
 impl<'a> Evaluator<'a> {
     pub fn new(data: &'a dyn Record) -> Result<Self> {
-        let (units, lens) = pass::stats(data, None, &data.names())?;
+        let scaling = Scaling::of(data)?;
+        let scaled = if scaling.is_identity() {
+            None
+        } else {
+            Some(scaling.record(data)?)
+        };
+        let rec: &dyn Record = match &scaled {
+            Some(s) => s,
+            None => data,
+        };
+        let (units, lens) = pass::stats(rec, None, &data.names())?;
         Ok(Evaluator {
             data,
+            scaled,
             units,
             ex: lens.len(),
             samples: lens.iter().sum(),
         })
+    }
+
+    /// The record the passes read (scaled when needed).
+    fn record(&self) -> &dyn Record {
+        match &self.scaled {
+            Some(s) => s,
+            None => self.data,
+        }
     }
 
     /// Samples of the record the models are evaluated on.
@@ -390,6 +438,14 @@ impl<'a> Evaluator<'a> {
     /// least-squares initial states and its cost; None when unstable in the focus' sense.
     fn prepare(&self, model: &StateSpace, k: Option<&DMatrix<f64>>, focus: Focus) -> Result<Option<Prepared>> {
         check_channels(model, self.data)?;
+        let converted = match &self.scaled {
+            Some(s) => Some(s.scaling().model_to_scaled(model, k)?),
+            None => None,
+        };
+        let (model, k) = match &converted {
+            Some((m, k, _)) => (m, k.as_ref()),
+            None => (model, k),
+        };
         let kk = match (focus, k) {
             (Focus::Prediction, Some(k)) => k.clone(),
             _ => DMatrix::zeros(model.nstates(), model.noutputs()),
@@ -400,7 +456,7 @@ impl<'a> Evaluator<'a> {
         }
         let mut passes = 0;
         let mut run = Run {
-            data: self.data,
+            data: self.record(),
             units: &self.units,
             passes: &mut passes,
         };
@@ -427,7 +483,7 @@ impl<'a> Evaluator<'a> {
         }
         let (ia, xa) = &prepared[0];
         let (ib, xb) = &prepared[1];
-        pass::paired(self.data, &self.units, (ia, xa), (ib, xb)).map(Some)
+        pass::paired(self.record(), &self.units, (ia, xa), (ib, xb)).map(Some)
     }
 }
 

@@ -114,7 +114,8 @@ pub struct Identified {
     pub model: StateSpace,
     /// Innovation gain K (n×m) of the innovation form (24).
     pub k: DMatrix<f64>,
-    /// Innovation covariance (m×m).
+    /// Innovation covariance (m×m), in the data's units (an entry beyond the range of doubles
+    /// there, as for data near 1e160, is ∞ or 0: [`crate::scaling::representable`]).
     pub noise_cov: DMatrix<f64>,
     /// Canonical correlations, nonincreasing.
     pub canonical_correlations: Vec<f64>,
@@ -153,9 +154,9 @@ pub fn default_horizons(
     max_order: usize,
 ) -> Result<(usize, usize)> {
     let n = order.unwrap_or(max_order.div_ceil(2)).max(1);
-    let fmin = n.div_ceil(m) + 1;
-    let mut f = (2 * n).max(10).max(fmin);
-    let mut p = 2 * f;
+    let fmin = n.div_ceil(m.max(1)).saturating_add(1);
+    let mut f = n.saturating_mul(2).max(10).max(fmin);
+    let mut p = f.saturating_mul(2);
     let need = |p: usize, f: usize| samples_needed(p, f, m, r);
     while samples < need(p, f) && p > f.max(fmin) {
         f = (f / 2).max(fmin);
@@ -191,15 +192,16 @@ fn open_loop_horizons(
     max_order: usize,
 ) -> Result<(usize, usize)> {
     let n = order.unwrap_or(max_order.div_ceil(2)).max(1);
-    let fmin = n.div_ceil(m) + 1;
-    let mut f = (2 * n).max(OPEN_LOOP_FUTURE).max(fmin);
+    let fmin = n.div_ceil(m.max(1)).saturating_add(1);
+    let mut f = n.saturating_mul(2).max(OPEN_LOOP_FUTURE).max(fmin);
     let need = |p: usize, f: usize| samples_needed(p, f, m, r);
     // need(p, f) = 10·p·(m + r) + p + f is increasing in p.
-    let fits = |f: usize| (samples.saturating_sub(f)) / (10 * (m + r) + 1);
-    let mut p = (2 * f).min(fits(f));
+    let per = (m + r).saturating_mul(10);
+    let fits = |f: usize| (samples.saturating_sub(f)) / per.saturating_add(1);
+    let mut p = f.saturating_mul(2).min(fits(f));
     if p < f {
         // p = f: need(f, f) = f·(10(m + r) + 2) ≤ samples.
-        f = (samples / (10 * (m + r) + 2)).max(fmin);
+        f = (samples / per.saturating_add(2)).max(fmin);
         p = f;
     }
     if samples < need(p, f) {
@@ -231,14 +233,19 @@ pub fn identify_record(data: &dyn Record, dt: f64, opts: &Options) -> Result<Ide
 /// other orders can be computed from it with [`identify_cov`].
 pub fn identify_record_with_factor(data: &dyn Record, dt: f64, opts: &Options) -> Result<(Identified, StackFactor)> {
     let (m, r) = data.channels();
-    let samples: usize = data.lengths()?.iter().sum();
+    check_options(m, r, opts)?;
+    let lens = data.lengths()?;
+    let samples: usize = lens.iter().sum();
     let (p, f) = horizons(samples, m, r, opts)?;
     if opts.past.is_some() {
+        enough_windows(&lens, p, p, f, m + r)?;
         let cov = cov::accumulate_record(data, p, f)?;
         return Ok((identify_cov(&cov, dt, opts)?, cov));
     }
     let limit = past_limit(samples, m, r, f);
-    let cov = cov::accumulate_record(data, auto_build_past(samples, m, r, p, f), f)?;
+    let build = auto_build_past(samples, m, r, p, f);
+    enough_windows(&lens, build, p, f, m + r)?;
+    let cov = cov::accumulate_record(data, build, f)?;
     match identify_auto_past(&cov, dt, opts, p, limit, Vec::new(), true)? {
         AutoPast::Done(id) => Ok((*id, cov)),
         AutoPast::NeedPast { build, first, id } => {
@@ -248,6 +255,109 @@ pub fn identify_record_with_factor(data: &dyn Record, dt: f64, opts: &Options) -
             }
         }
     }
+}
+
+/// The settings [`identify_record`] refuses before it reads or allocates anything, from the
+/// channel counts alone: no output, an order, past, future or largest order of 0, a window
+/// beyond [`cov::MAX_WINDOW`] numbers (given horizons; an order beyond it), a ridge that is
+/// negative or not finite. Arithmetic is checked (no overflow).
+pub fn check_options(m: usize, r: usize, opts: &Options) -> Result<()> {
+    let d = m.saturating_add(r);
+    if m == 0 {
+        return Err(IdentError::Settings("at least one output is needed".into()));
+    }
+    for (name, v) in [
+        ("order", opts.order),
+        ("past horizon", opts.past),
+        ("future horizon", opts.future),
+    ] {
+        if v == Some(0) {
+            return Err(IdentError::Settings(format!("the {name} must be at least 1, got 0")));
+        }
+    }
+    if opts.max_order == 0 {
+        return Err(IdentError::Settings(
+            "the largest order must be at least 1, got 0".into(),
+        ));
+    }
+    for (name, v) in [("order", opts.order), ("largest order", Some(opts.max_order))] {
+        if let Some(n) = v.filter(|&n| n > cov::MAX_WINDOW) {
+            return Err(IdentError::TooLarge {
+                what: format!("the {name}"),
+                value: n.to_string(),
+                limit: cov::MAX_WINDOW,
+                why: "an order needs a window of at least as many numbers".into(),
+            });
+        }
+    }
+    // The window the given horizons make (the future at least 1 when only the past is given,
+    // the past at least f - 1 when only the future is).
+    let (p, f, exact) = match (opts.past, opts.future) {
+        (Some(p), Some(f)) => (p, f, true),
+        (Some(p), None) => (p, 1, false),
+        (None, Some(f)) => (f.saturating_sub(1).max(1), f, false),
+        (None, None) => (1, 1, true),
+    };
+    let q = p.checked_add(f).and_then(|l| l.checked_mul(d));
+    if q.is_none_or(|q| q > cov::MAX_WINDOW) {
+        let horizons = match (opts.past, opts.future) {
+            (Some(p), Some(f)) => format!("past {p} + future {f}"),
+            (Some(p), None) => format!("past {p} + a future of at least 1"),
+            _ => format!("future {f} + a past of at least {p}"),
+        };
+        return Err(IdentError::TooLarge {
+            what: format!("the window ({horizons} samples of {d} channels)"),
+            value: q.map_or("beyond the range of integers".to_string(), |q| {
+                format!("{}{q} numbers", if exact { "" } else { "at least " })
+            }),
+            limit: cov::MAX_WINDOW,
+            why: "the accumulated factor holds its square of numbers; shorten the horizons".into(),
+        });
+    }
+    if !(opts.ridge >= 0.0 && opts.ridge.is_finite()) {
+        return Err(IdentError::Settings(format!(
+            "the ridge must be a finite number >= 0, got {}",
+            opts.ridge
+        )));
+    }
+    Ok(())
+}
+
+/// With a given past, whether experiments of `lens` samples have the windows the
+/// identification needs ([`identify_record`] checks the same before accumulating); without
+/// one, the automatic past adapts to the data and nothing is checked here.
+pub fn check_given_past_fits(lens: &[usize], m: usize, r: usize, opts: &Options) -> Result<()> {
+    if opts.past.is_none() {
+        return Ok(());
+    }
+    let (p, f) = horizons(lens.iter().sum(), m, r, opts)?;
+    enough_windows(lens, p, p, f, m + r)
+}
+
+/// Whether the factor for past `build` (≥ `past`) and future f over experiments of `lens`
+/// samples has the windows the identification with past `past` needs
+/// ((p + f)(m + r) + 1, as [`identify_cov`] requires), and one window per experiment:
+/// checked before the accumulation.
+fn enough_windows(lens: &[usize], build: usize, past: usize, f: usize, d: usize) -> Result<()> {
+    let l = build.saturating_add(f);
+    let samples: usize = lens.iter().sum();
+    if let Some(&n) = lens.iter().find(|&&n| n < l) {
+        return Err(IdentError::TooShort {
+            have: n,
+            need: l,
+            why: format!("one window of past {build} + future {f} samples per experiment"),
+        });
+    }
+    let windows: usize = lens.iter().map(|&n| n + 1 - l).sum();
+    let need = past.saturating_add(f).saturating_mul(d).saturating_add(1);
+    if windows < need {
+        return Err(IdentError::TooShort {
+            have: samples,
+            need: need.saturating_add(l - 1),
+            why: format!("at least {need} windows for past {past}, future {f}"),
+        });
+    }
+    Ok(())
 }
 
 /// Horizons from the options or the defaults ([`default_horizons`] for SSARX, the past
@@ -260,17 +370,17 @@ pub fn horizons(samples: usize, m: usize, r: usize, opts: &Options) -> Result<(u
         _ => open_loop_horizons(samples, m, r, opts.order, opts.max_order)?,
     };
     let p = opts.past.unwrap_or(dp.max(opts.future.unwrap_or(0)));
-    let f = opts.future.unwrap_or(df.min(p + 1));
-    if f > p + 1 {
+    let f = opts.future.unwrap_or(df.min(p.saturating_add(1)));
+    if f > p.saturating_add(1) {
         return Err(IdentError::Settings(format!(
             "future horizon {f} exceeds past horizon {p} + 1 (the ARX order must cover the future Markov parameters)"
         )));
     }
     if let Some(n) = opts.order {
-        if n == 0 || n > f * m || n > p * (m + r) {
+        let most = f.saturating_mul(m).min(p.saturating_mul(m + r));
+        if n == 0 || n > most {
             return Err(IdentError::Settings(format!(
-                "order {n} is not possible with past {p}, future {f}: it must be between 1 and {}",
-                (f * m).min(p * (m + r))
+                "order {n} is not possible with past {p}, future {f}: it must be between 1 and {most}"
             )));
         }
     }
@@ -279,7 +389,10 @@ pub fn horizons(samples: usize, m: usize, r: usize, opts: &Options) -> Result<(u
 
 /// Samples needed for past p and future f: 10 windows per past regressor, plus one window.
 fn samples_needed(p: usize, f: usize, m: usize, r: usize) -> usize {
-    10 * p * (m + r) + p + f
+    p.saturating_mul(m + r)
+        .saturating_mul(10)
+        .saturating_add(p)
+        .saturating_add(f)
 }
 
 /// Conditioning of the regressions, as computed (in square-root form).

@@ -17,10 +17,13 @@ pub const PAST_TARGET: f64 = 0.02;
 /// ((p + f)·d)² numbers and each sample costs ≈ 2((p + f)·d)² flops).
 pub const MAX_AUTO_PAST: usize = 200;
 
-/// Largest past the data size allows (N ≥ 10·p·(m+r) + p + f), at most [`MAX_AUTO_PAST`].
+/// Largest past the data size allows (N ≥ 10·p·(m+r) + p + f), at most [`MAX_AUTO_PAST`] and
+/// within the window limit (p + f)(m + r) ≤ [`crate::cov::MAX_WINDOW`].
 pub fn past_limit(samples: usize, m: usize, r: usize, future: usize) -> usize {
-    let per = 10 * (m + r) + 1;
-    (samples.saturating_sub(future) / per).min(MAX_AUTO_PAST)
+    let d = (m + r).max(1);
+    let per = d.saturating_mul(10).saturating_add(1);
+    let window = (crate::cov::MAX_WINDOW / d).saturating_sub(future);
+    (samples.saturating_sub(future) / per).min(MAX_AUTO_PAST).min(window)
 }
 
 /// ceil(ln [`PAST_TARGET`] / ln ρ): the past at which ρ^p < 0.02 (None when ρ ≥ 1; 1 when
@@ -45,7 +48,10 @@ pub fn past_for_radius(rho: f64) -> Option<usize> {
 /// past (so that the automatic choice can re-identify from the leading block of the same
 /// factor, [`crate::cov::StackFactor::with_past`]), within [`past_limit`].
 pub fn auto_build_past(samples: usize, m: usize, r: usize, first_past: usize, future: usize) -> usize {
-    (2 * first_past).min(past_limit(samples, m, r, future)).max(first_past)
+    first_past
+        .saturating_mul(2)
+        .min(past_limit(samples, m, r, future))
+        .max(first_past)
 }
 
 /// How the past horizon was chosen, and the truncation measure ρ(A − KC)^p.
@@ -122,7 +128,7 @@ pub fn identify_auto_past(
         let settled = next == p || (tried.contains(&next) && id.past_choice.rho_p < PAST_TARGET);
         if next > cov.past && !settled {
             return Ok(AutoPast::NeedPast {
-                build: (2 * next).min(limit),
+                build: next.saturating_mul(2).min(limit),
                 first: next,
                 id: Box::new(id),
             });
