@@ -57,6 +57,14 @@ pub struct ConsoleArgs {
     /// Least recorded time for identify and redesign (s).
     #[arg(long, default_value_t = 20.0)]
     min_record: f64,
+    /// A web origin (scheme://host[:port]) besides the console's own whose pages may open
+    /// sessions; repeatable. Requests from any other page's origin are refused.
+    #[arg(long, value_name = "URL")]
+    allow_origin: Vec<String>,
+    /// Longest wait for a request's headers (s); a connection that sends half a request, or
+    /// nothing, is closed after it.
+    #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
+    header_timeout: f64,
 }
 
 pub fn run(args: ConsoleArgs) -> Result<(), Failure> {
@@ -74,6 +82,15 @@ pub fn run(args: ConsoleArgs) -> Result<(), Failure> {
     if !(args.min_record.is_finite() && (2.0..=600.0).contains(&args.min_record)) {
         return Err(Failure::input("--min-record must be between 2 and 600 s"));
     }
+    if !(args.header_timeout.is_finite() && (0.1..=600.0).contains(&args.header_timeout)) {
+        return Err(Failure::input("--header-timeout must be between 0.1 and 600 s"));
+    }
+    let allowed_origins = args
+        .allow_origin
+        .iter()
+        .map(|o| washout_console::access::parse_origin(o))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| Failure::input(e.to_string()))?;
     let mut session = SessionConfig {
         actuator: match args.actuator {
             ActuatorArg::Servo => ActuatorKind::Servo,
@@ -104,11 +121,18 @@ pub fn run(args: ConsoleArgs) -> Result<(), Failure> {
         .map_err(|e| Failure::input(format!("{}: {e}", path.display())))?;
         controllers.push(Arc::new(c));
     }
+    // Last of the checks: it creates the folder when it is missing.
+    let created = !args.sessions.exists();
+    washout_console::recorder::prepare_dir(&args.sessions)
+        .map_err(|e| Failure::input(format!("--sessions {}: {e}", args.sessions.display())))?;
     let cfg = ConsoleConfig {
         sessions_dir: args.sessions.clone(),
         max_sessions: args.max_sessions,
         session,
         controllers,
+        allowed_origins,
+        header_read_timeout: std::time::Duration::from_secs_f64(args.header_timeout),
+        ..Default::default()
     };
     let addr = SocketAddr::new(args.host, args.port);
     let sessions = args.sessions.display().to_string();
@@ -121,5 +145,11 @@ pub fn run(args: ConsoleArgs) -> Result<(), Failure> {
             "washout console: open http://{bound}/ in a browser (sessions are written to {sessions}/; Ctrl-C stops)"
         );
     })
-    .map_err(|e| Failure::input(format!("cannot serve on {addr}: {e}")))
+    .map_err(|e| {
+        if created {
+            // Leave no empty folder behind a failed start.
+            let _ = std::fs::remove_dir(&args.sessions);
+        }
+        Failure::input(format!("cannot serve on {addr}: {e}"))
+    })
 }

@@ -17,6 +17,10 @@ fn bad_options_are_one_line_errors() {
         vec!["console", "--max-sessions", "0"],
         vec!["console", "--host", "not-an-address"],
         vec!["console", "--controller", "/nonexistent/controller.json"],
+        vec!["console", "--allow-origin", "localhost:3000"],
+        vec!["console", "--allow-origin", "ftp://tools.example"],
+        vec!["console", "--allow-origin", "http://tools.example:0"],
+        vec!["console", "--header-timeout", "0"],
     ] {
         let out = washout().args(&args).output().unwrap();
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -24,6 +28,30 @@ fn bad_options_are_one_line_errors() {
         assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
         assert!(err.starts_with("error: "), "{err}");
     }
+}
+
+#[test]
+fn a_sessions_path_that_is_not_a_writable_folder_is_refused_at_startup() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("sessions.txt");
+    std::fs::write(&file, "mine\n").unwrap();
+    for path in [file.clone(), file.join("sub")] {
+        let out = washout()
+            .args(["console", "--port", "0", "--sessions"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{path:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.lines().count(), 1, "{path:?}: {err}");
+        assert!(
+            err.starts_with("error: --sessions ") && err.contains("not a folder"),
+            "{err}"
+        );
+        assert!(out.stdout.is_empty(), "it never served");
+    }
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine\n");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }
 
 #[cfg(unix)]
@@ -69,6 +97,16 @@ fn serve_then_stop_with(sig: i32) {
         "{page}"
     );
     assert!(page.contains("identify and redesign"));
+    assert!(sessions.is_dir(), "the sessions folder is made at startup");
+    // Another name for this address (a DNS-rebinding page's) gets nothing.
+    let mut refused = String::new();
+    let mut s = TcpStream::connect(&host).unwrap();
+    write!(s, "GET /api/status HTTP/1.0\r\nHost: evil.example\r\n\r\n").unwrap();
+    s.read_to_string(&mut refused).unwrap();
+    assert!(
+        refused.starts_with("HTTP/1.0 403") || refused.starts_with("HTTP/1.1 403"),
+        "{refused}"
+    );
 
     // A WebSocket session by hand (RFC 6455 handshake); the frames themselves are not read.
     let mut ws = TcpStream::connect(&host).unwrap();

@@ -32,6 +32,7 @@ async fn main() {
             ..Default::default()
         },
         controllers: vec![Arc::new(boot)],
+        ..Default::default()
     };
     let server = common::Server::start(cfg).await;
     let addr = server.addr;

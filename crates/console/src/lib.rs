@@ -13,8 +13,12 @@
 //! * [`metrics`] — RMS(θ − α), std(v), mean u per segment with and without support;
 //! * [`recorder`] — the session CSV (flushed per sample) and the metrics file (atomic);
 //! * [`realtime`] — the 20 ms loop thread; [`timing`] — its jitter statistics and catch-up;
-//! * [`protocol`] — the WebSocket messages; [`server`] — axum, the page, the session limit.
+//! * [`protocol`] — the WebSocket messages; [`server`] — axum, the page, the session limit;
+//! * [`http`] — the connections (header read timeout, connection limit, shutdown);
+//!   [`access`] — the `Host` and `Origin` checks that keep other web pages out.
 
+pub mod access;
+pub mod http;
 pub mod metrics;
 pub mod protocol;
 pub mod realtime;
@@ -29,33 +33,9 @@ pub use redesign::{bootstrap_force_controller, ControllerInfo, RedesignConfig};
 pub use server::{router, ConsoleConfig};
 pub use session::{ActuatorKind, Driver, Session, SessionConfig};
 
-use std::future::Future;
 use std::net::SocketAddr;
-use tokio::sync::watch;
 
-/// Serves the console on `listener` until `stop` completes; then every session is closed (its
-/// files complete) before this returns.
-pub async fn serve(
-    listener: tokio::net::TcpListener,
-    cfg: ConsoleConfig,
-    stop: impl Future<Output = ()> + Send + 'static,
-) -> std::io::Result<()> {
-    let (tx, rx) = watch::channel(false);
-    let (router, app) = server::router(cfg, rx);
-    axum::serve(listener, router)
-        .with_graceful_shutdown(async move {
-            stop.await;
-            let _ = tx.send(true);
-        })
-        .await?;
-    // WebSocket connections are detached from the HTTP server: wait for their sessions to
-    // write their last rows and metrics (each ends within a tick of the shutdown signal).
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
-    while app.active_sessions() > 0 && std::time::Instant::now() < deadline {
-        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
-    }
-    Ok(())
-}
+pub use http::serve;
 
 /// Completes on Ctrl-C (SIGINT) or, on Unix, SIGTERM.
 async fn stop_signal() {

@@ -149,13 +149,19 @@ impl SessionMetrics {
                 .last()
                 .is_some_and(|s| s.trial == trial && s.condition == cond);
         if !same {
-            self.segments.push(Segment {
+            let seg = Segment {
                 trial,
                 condition: cond,
                 start: t,
                 end: t,
                 moments: Moments::default(),
-            });
+            };
+            // A segment that ended within its warm-up counted nothing: it is replaced, so
+            // resets in a row do not make the list (and every summary) grow.
+            match self.segments.last_mut() {
+                Some(last) if last.moments.n == 0 => *last = seg,
+                _ => self.segments.push(seg),
+            }
             self.open = true;
         }
         let warm = self.warmup_s;
@@ -178,6 +184,7 @@ impl SessionMetrics {
         (n > 0).then(|| ((ss / n as f64).sqrt(), n as f64 * self.h))
     }
 
+    /// The segments, oldest first (of those that ended within their warm-up, only the last).
     pub fn segments(&self) -> &[Segment] {
         &self.segments
     }
@@ -276,6 +283,23 @@ mod tests {
         let rms = (xs.iter().map(|x| x * x).sum::<f64>() / n).sqrt();
         assert!((a.rms_phi() - rms).abs() < 1e-15 && (all.rms_phi() - rms).abs() < 1e-15);
         assert!((a.mean_u() + xs.iter().sum::<f64>() / n).abs() < 1e-15);
+    }
+
+    #[test]
+    fn segments_shorter_than_the_warmup_do_not_accumulate() {
+        let mut m = SessionMetrics::new(1.0, 0.02);
+        for trial in 0..10_000 {
+            m.push(trial, 0.0, Some(Condition::Manual), 0.1, 0.0, 0.0);
+            m.break_segment();
+        }
+        assert_eq!(m.segments().len(), 1);
+        for k in 0..100 {
+            m.push(10_000, k as f64 * 0.02, Some(Condition::Manual), 0.1, 0.0, 0.0);
+        }
+        m.break_segment();
+        m.push(10_001, 2.0, Some(Condition::Manual), 0.1, 0.0, 0.0);
+        assert_eq!(m.segments().len(), 2, "a counted segment stays");
+        assert_eq!(m.segment_summaries().len(), 1);
     }
 
     #[test]

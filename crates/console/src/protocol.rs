@@ -15,6 +15,7 @@ use crate::session::{ActuatorKind, Driver, Session};
 use crate::timing::LoopStats;
 use serde::Deserialize;
 use serde_json::{json, Value};
+use thiserror::Error;
 
 /// Largest accepted page message (bytes); longer ones are rejected and counted.
 pub const MAX_MESSAGE_BYTES: usize = 1024;
@@ -43,36 +44,99 @@ pub enum Rejection {
     Binary,
     Malformed,
     OutOfRange,
+    /// Valid, but the session's command queue was full (a page sending faster than any
+    /// person clicks): dropped.
+    Overflow,
 }
 
 impl Rejection {
+    /// Every kind, in the order of the counters of `/api/status`.
+    pub const ALL: [Rejection; 5] = [
+        Rejection::Oversized,
+        Rejection::Binary,
+        Rejection::Malformed,
+        Rejection::OutOfRange,
+        Rejection::Overflow,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             Rejection::Oversized => "oversized",
             Rejection::Binary => "binary",
             Rejection::Malformed => "malformed",
             Rejection::OutOfRange => "out_of_range",
+            Rejection::Overflow => "overflow",
         }
     }
 }
 
-/// Parses and validates one text message.
-pub fn parse(text: &str) -> Result<ClientMsg, (Rejection, String)> {
-    if text.len() > MAX_MESSAGE_BYTES {
-        return Err((
-            Rejection::Oversized,
-            format!("message of {} bytes (limit {MAX_MESSAGE_BYTES})", text.len()),
-        ));
+/// Why a message could not be taken; the text is one line of at most a few hundred bytes.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum ParseError {
+    #[error("message of {0} bytes (limit {MAX_MESSAGE_BYTES})")]
+    Oversized(usize),
+    #[error("binary message of {0} bytes: the protocol is JSON text")]
+    Binary(usize),
+    #[error("malformed: {0}")]
+    Malformed(String),
+    #[error("{0}")]
+    OutOfRange(String),
+}
+
+impl ParseError {
+    pub fn kind(&self) -> Rejection {
+        match self {
+            ParseError::Oversized(_) => Rejection::Oversized,
+            ParseError::Binary(_) => Rejection::Binary,
+            ParseError::Malformed(_) => Rejection::Malformed,
+            ParseError::OutOfRange(_) => Rejection::OutOfRange,
+        }
     }
-    let msg: ClientMsg = serde_json::from_str(text).map_err(|e| (Rejection::Malformed, format!("malformed: {e}")))?;
+}
+
+/// At most 200 characters of `s` on one line (control characters escaped): the parser's
+/// messages can quote the input.
+fn one_line(s: &str) -> String {
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i == 200 {
+            out.push('…');
+            break;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Parses and validates one text message.
+pub fn parse(text: &str) -> Result<ClientMsg, ParseError> {
+    if text.len() > MAX_MESSAGE_BYTES {
+        return Err(ParseError::Oversized(text.len()));
+    }
+    let msg: ClientMsg = serde_json::from_str(text).map_err(|e| ParseError::Malformed(one_line(&e.to_string())))?;
     match msg {
         ClientMsg::Mouse { x } if !x.is_finite() || x.abs() > 10.0 => {
-            Err((Rejection::OutOfRange, format!("mouse x = {x} is outside ±10 m")))
+            Err(ParseError::OutOfRange(format!("mouse x = {x} is outside ±10 m")))
         }
         ClientMsg::Alpha { value: Some(a) } if !a.is_finite() || a.abs() > 0.5 => {
-            Err((Rejection::OutOfRange, format!("incline {a} rad is outside ±0.5 rad")))
+            Err(ParseError::OutOfRange(format!("incline {a} rad is outside ±0.5 rad")))
         }
         m => Ok(m),
+    }
+}
+
+/// Parses the payload of a text frame as it came off the wire (UTF-8 is checked here).
+pub fn parse_bytes(bytes: &[u8]) -> Result<ClientMsg, ParseError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(ParseError::Oversized(bytes.len()));
+    }
+    match std::str::from_utf8(bytes) {
+        Ok(text) => parse(text),
+        Err(e) => Err(ParseError::Malformed(format!("not UTF-8 text: {e}"))),
     }
 }
 
@@ -179,7 +243,7 @@ mod tests {
                 value: Driver::Simulated
             })
         );
-        let kind = |s: &str| parse(s).unwrap_err().0;
+        let kind = |s: &str| parse(s).unwrap_err().kind();
         assert_eq!(kind(r#"{"type":"mouse","x":1e308}"#), Rejection::OutOfRange);
         assert_eq!(kind(r#"{"type":"mouse"}"#), Rejection::Malformed);
         assert_eq!(kind(r#"{"type":"launch"}"#), Rejection::Malformed);
@@ -187,5 +251,9 @@ mod tests {
         assert_eq!(kind("not json"), Rejection::Malformed);
         assert_eq!(kind(&" ".repeat(MAX_MESSAGE_BYTES + 1)), Rejection::Oversized);
         assert_eq!(kind(r#"{"type":"alpha","value":3.0}"#), Rejection::OutOfRange);
+        // The parser quotes an unknown tag; the error stays on one line.
+        let e = parse(r#"{"type":"a\nb"}"#).unwrap_err().to_string();
+        assert!(!e.contains('\n') && e.contains("a\\nb"), "{e}");
+        assert_eq!(parse_bytes(b"{\xff}").unwrap_err().kind(), Rejection::Malformed);
     }
 }

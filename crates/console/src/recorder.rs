@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+use thiserror::Error;
 
 /// CSV header; one row per sample, every cell a number (docs/formats.md time-series format, so
 /// `washout identify` reads it directly). `t` is the session's simulated time (s), which
@@ -210,6 +211,39 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
     (yoe + era * 400 + i64::from(m <= 2), m, d)
 }
 
+/// Why the sessions folder cannot be used.
+#[derive(Debug, Error)]
+pub enum DirError {
+    #[error("not a folder")]
+    NotAFolder,
+    #[error("cannot create the folder: {0}")]
+    Create(io::Error),
+    #[error("cannot write in the folder: {0}")]
+    NotWritable(io::Error),
+}
+
+/// Makes sure `dir` is a folder the server can write session files in: creates it when it is
+/// missing, then creates and removes a probe file in it.
+pub fn prepare_dir(dir: &Path) -> Result<(), DirError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(DirError::NotAFolder);
+    }
+    std::fs::create_dir_all(dir).map_err(|e| match e.kind() {
+        io::ErrorKind::NotADirectory | io::ErrorKind::AlreadyExists => DirError::NotAFolder,
+        _ => DirError::Create(e),
+    })?;
+    if !dir.is_dir() {
+        return Err(DirError::NotAFolder);
+    }
+    let probe = dir.join(format!(".washout-probe-{}", std::process::id()));
+    OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .map_err(DirError::NotWritable)?;
+    std::fs::remove_file(&probe).map_err(DirError::NotWritable)
+}
+
 /// Is `id` a session id this server could have made (no path separators, no dots)?
 pub fn valid_id(id: &str) -> bool {
     !id.is_empty() && id.len() <= 64 && id.bytes().all(|c| c.is_ascii_alphanumeric() || c == b'-')
@@ -244,5 +278,19 @@ mod tests {
         assert_eq!(lines[0].split(',').count(), lines[1].split(',').count());
         assert!(Recorder::create(dir.path(), "s-1").is_err());
         assert!(valid_id("20261214-205500-3") && !valid_id("../x") && !valid_id("a.csv"));
+    }
+
+    #[test]
+    fn the_sessions_folder_is_created_and_a_file_or_a_path_through_one_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let new = dir.path().join("a/b");
+        prepare_dir(&new).unwrap();
+        assert!(new.is_dir());
+        assert_eq!(std::fs::read_dir(&new).unwrap().count(), 0, "the probe is removed");
+        let file = dir.path().join("file");
+        std::fs::write(&file, "x").unwrap();
+        assert!(matches!(prepare_dir(&file), Err(DirError::NotAFolder)));
+        assert!(matches!(prepare_dir(&file.join("sub")), Err(DirError::NotAFolder)));
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
     }
 }

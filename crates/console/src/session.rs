@@ -330,7 +330,11 @@ impl Session {
         self.select_controller();
         self.metrics.break_segment();
         if self.recording {
-            self.record.push((self.trial, Vec::new()));
+            // A piece that got no sample is reused: resets in a row add nothing.
+            match self.record.last_mut() {
+                Some((trial, piece)) if piece.is_empty() => *trial = self.trial,
+                _ => self.record.push((self.trial, Vec::new())),
+            }
         }
     }
 
@@ -674,5 +678,32 @@ pub fn actuator_name(a: ActuatorKind) -> &'static str {
     match a {
         ActuatorKind::Servo => "servo",
         ActuatorKind::Force => "force",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resets_in_a_row_add_neither_recording_pieces_nor_segments() {
+        let mut s = Session::new(
+            SessionConfig {
+                driver: Driver::Simulated,
+                ..Default::default()
+            },
+            Vec::new(),
+        );
+        s.set_recording(true);
+        for _ in 0..10_000 {
+            s.reset();
+        }
+        assert_eq!(s.record.len(), 1, "pieces without samples are reused");
+        // A sample between resets: segments within their warm-up are replaced too.
+        for _ in 0..10_000 {
+            s.reset();
+            assert!(s.step().is_some());
+        }
+        assert!(s.metrics().segments().len() <= 1, "{}", s.metrics().segments().len());
     }
 }

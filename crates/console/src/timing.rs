@@ -33,6 +33,8 @@ pub struct LoopStats {
     sum_work_us: f64,
     /// Display messages dropped because the page did not keep up (the CSV has every sample).
     pub dropped_frames: u64,
+    /// Other messages for the page dropped because it had stopped reading.
+    pub dropped_events: u64,
 }
 
 impl Default for LoopStats {
@@ -49,6 +51,7 @@ impl Default for LoopStats {
             max_work_us: 0.0,
             sum_work_us: 0.0,
             dropped_frames: 0,
+            dropped_events: 0,
         }
     }
 }
@@ -107,6 +110,7 @@ impl LoopStats {
         self.max_work_us = self.max_work_us.max(o.max_work_us);
         self.sum_work_us += o.sum_work_us;
         self.dropped_frames += o.dropped_frames;
+        self.dropped_events += o.dropped_events;
     }
 
     pub fn to_json(&self) -> Value {
@@ -124,6 +128,7 @@ impl LoopStats {
             "work_mean_us": round3(self.sum_work_us / self.ticks.max(1) as f64),
             "work_max_us": round3(self.max_work_us),
             "dropped_frames": self.dropped_frames,
+            "dropped_events": self.dropped_events,
         })
     }
 }

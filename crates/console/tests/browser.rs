@@ -100,6 +100,7 @@ async fn the_page_balances_records_and_redesigns_in_headless_chromium() {
             ..Default::default()
         },
         controllers: vec![Arc::new(boot)],
+        ..Default::default()
     };
     let server = Server::start(cfg).await;
     let url = format!("http://{}/", server.addr);

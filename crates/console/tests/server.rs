@@ -1,8 +1,16 @@
 //! The server over real sockets: bad messages are rejected and counted without ending the
 //! session, a tab beyond the limit gets a clear refusal, an oversized frame ends only its own
 //! connection, the session files are complete after a dropped connection and after shutdown.
+//! The modules: who may connect ([`doors`]), what a page can make the server do ([`pages`]),
+//! the message parser under random input ([`parser`]).
 
 mod common;
+#[path = "server/doors.rs"]
+mod doors;
+#[path = "server/pages.rs"]
+mod pages;
+#[path = "server/parser.rs"]
+mod parser;
 
 use common::{get, status, Server};
 use futures_util::{SinkExt, StreamExt};
@@ -10,6 +18,10 @@ use serde_json::{json, Value};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 use washout_console::{ConsoleConfig, SessionConfig};
+
+/// Held by the tests that measure the loops' timing or load the machine, so that they do not
+/// run at the same time.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
@@ -65,6 +77,7 @@ fn check_csv(path: &std::path::Path) -> usize {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
+    let _serial = SERIAL.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let cfg = ConsoleConfig {
         sessions_dir: dir.path().to_path_buf(),
@@ -74,7 +87,7 @@ async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
             driver: washout_console::Driver::Simulated,
             ..Default::default()
         },
-        controllers: Vec::new(),
+        ..Default::default()
     };
     let mut server = Server::start(cfg).await;
     let addr = server.addr;
@@ -134,8 +147,13 @@ async fn bad_messages_are_counted_a_second_tab_is_refused_and_files_survive() {
     let rows_a = check_csv(&csv_a);
     assert!(rows_a >= 50, "{rows_a} rows");
     // Every column is a number: the identification reader takes the file as it is.
-    let all: Vec<String> = washout_console::recorder::HEADER.split(',').map(String::from).collect();
-    let data = washout_ident::csvio::read_csv(&csv_a, &["u".to_string()], &all, None).expect("numeric CSV");
+    // (u as the input, every other column as an output; a column may be selected once.)
+    let others: Vec<String> = washout_console::recorder::HEADER
+        .split(',')
+        .filter(|c| *c != "u")
+        .map(String::from)
+        .collect();
+    let data = washout_ident::csvio::read_csv(&csv_a, &["u".to_string()], &others, None).expect("numeric CSV");
     assert_eq!(data.len(), rows_a);
     let m: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join(format!("{id_a}-metrics.json"))).unwrap())
