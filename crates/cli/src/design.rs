@@ -1,7 +1,7 @@
 //! `washout design PLANT.json … -o CONTROLLER.json`
 
 use crate::fail::{in_file, Failure};
-use crate::{files, poles, report};
+use crate::{files, numbers, poles, report};
 use clap::{Args, ValueEnum};
 use nalgebra::DMatrix;
 use std::path::PathBuf;
@@ -50,31 +50,31 @@ pub struct DesignArgs {
     #[arg(long, allow_hyphen_values = true, value_name = "LIST")]
     pub observer_poles: Option<String>,
     /// LQR: Q = q·I (+ the output weight).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = numbers::non_negative)]
     pub state_weight: f64,
     /// LQR: adds w·CᵀC to Q (weights the measured output).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = numbers::non_negative)]
     pub output_weight: f64,
     /// LQR: R = r·I.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = numbers::non_negative)]
     pub input_weight: f64,
     /// Kalman: process noise covariance qn·I (on the state).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = numbers::non_negative)]
     pub process_noise: f64,
     /// Kalman: measurement noise covariance rn·I.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = numbers::non_negative)]
     pub measurement_noise: f64,
     /// Modal: raise the damping of the selected modes to this ratio (else modal LQR/Kalman).
-    #[arg(long)]
+    #[arg(long, value_parser = numbers::damping)]
     pub zeta: Option<f64>,
     /// Modal: move only modes with damping below this ratio (unstable ones always move).
-    #[arg(long)]
+    #[arg(long, value_parser = numbers::non_negative)]
     pub max_damping: Option<f64>,
     /// Modal: never move modes closer than this to z = 1 (s = 0).
-    #[arg(long, default_value_t = 0.03)]
+    #[arg(long, default_value_t = 0.03, value_parser = numbers::non_negative)]
     pub keep: f64,
     /// H2: the weight ρ of var u against var y.
-    #[arg(long, default_value_t = washout_sim::experiment::EFFORT_WEIGHT)]
+    #[arg(long, default_value_t = washout_sim::experiment::EFFORT_WEIGHT, value_parser = numbers::non_negative)]
     pub effort_weight: f64,
     /// H2: a single or a double steady-state blocking zero.
     #[arg(long, value_enum, default_value_t = BlockingArg::Single)]
@@ -82,16 +82,6 @@ pub struct DesignArgs {
     /// Replace the output file if it exists.
     #[arg(long)]
     pub force: bool,
-}
-
-fn positive(v: f64, name: &str) -> Result<f64, Failure> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(Failure::input(format!(
-            "--{name} must be a finite number >= 0, got {v}"
-        )))
-    }
 }
 
 fn spec(args: &DesignArgs, plant: &washout_core::StateSpace) -> Result<DesignSpec, Failure> {
@@ -103,11 +93,11 @@ fn spec(args: &DesignArgs, plant: &washout_core::StateSpace) -> Result<DesignSpe
             Method::Lqr
         });
     let (n, r, m) = (plant.nstates(), plant.ninputs(), plant.noutputs());
-    let q = positive(args.state_weight, "state-weight")?;
-    let qy = positive(args.output_weight, "output-weight")?;
-    let rw = positive(args.input_weight, "input-weight")?;
-    let qn = positive(args.process_noise, "process-noise")?;
-    let rn = positive(args.measurement_noise, "measurement-noise")?;
+    let q = args.state_weight;
+    let qy = args.output_weight;
+    let rw = args.input_weight;
+    let qn = args.process_noise;
+    let rn = args.measurement_noise;
     Ok(match method {
         Method::Poles => {
             let parse = |s: &Option<String>, flag: &str| -> Result<Vec<washout_core::C64>, Failure> {
@@ -139,7 +129,7 @@ fn spec(args: &DesignArgs, plant: &washout_core::StateSpace) -> Result<DesignSpe
         }
         Method::Modal | Method::H2 => {
             let select = ModeSelection {
-                keep_near_steady_state: positive(args.keep, "keep")?,
+                keep_near_steady_state: args.keep,
                 max_damping: args.max_damping,
             };
             let (tf, to) = match args.zeta {
@@ -163,6 +153,30 @@ fn spec(args: &DesignArgs, plant: &washout_core::StateSpace) -> Result<DesignSpe
     })
 }
 
+/// The most plant states `design` takes: a design's margin and frequency sweeps grow as n³
+/// per frequency (about 10 s at this size on one core, and minutes at twice it), while model
+/// files may hold up to [`washout_core::format::MAX_STATES`] states for `inspect`.
+pub const MAX_DESIGN_STATES: usize = 200;
+
+/// Reads the plant of a design, refusing one too large to design for in reasonable time.
+fn design_plant(path: &std::path::Path) -> Result<ModelFile, Failure> {
+    let file = files::read_model(path)?;
+    let n = file.system.nstates();
+    if n > MAX_DESIGN_STATES {
+        return Err(Failure::input(format!(
+            "{}: the plant has {n} states; design takes at most {MAX_DESIGN_STATES} (reduce the model first)",
+            path.display()
+        )));
+    }
+    Ok(file)
+}
+
+/// Writes the controller file (all-or-nothing, [`files::Outputs`]).
+fn write_controller(staged: files::Staged, path: &std::path::Path, out: &ModelFile) -> Result<(), Failure> {
+    staged.write(path, out.to_json().as_bytes())?;
+    staged.commit().map(|_| ())
+}
+
 /// [`washout::design`] step by step, so that an error names the part it comes from.
 fn design_named(
     plant: &washout_core::StateSpace,
@@ -178,11 +192,13 @@ fn design_named(
 }
 
 pub fn run(args: DesignArgs) -> Result<(), Failure> {
-    files::check_output(&args.output, &[&args.plant], args.force)?;
+    let mut outputs = files::Outputs::new(&[&args.plant], args.force);
+    outputs.plan("-o", &args.output, &[])?;
+    let staged = outputs.stage()?;
     if args.method == Some(Method::H2) {
-        return run_h2(&args);
+        return run_h2(&args, staged);
     }
-    let plant = files::read_model(&args.plant)?.system;
+    let plant = design_plant(&args.plant)?.system;
     let spec = spec(&args, &plant)?;
     let d = design_named(&plant, &spec).map_err(|(part, e)| {
         let mut f = in_file(&args.plant, e);
@@ -212,7 +228,7 @@ pub fn run(args: DesignArgs) -> Result<(), Failure> {
         d.diagnostics.peak_gain,
         warnings,
     ));
-    files::write_atomic(&args.output, &out.to_json())?;
+    write_controller(staged, &args.output, &out)?;
     print!("{}", report::design(&plant, &d));
     println!("wrote {}", args.output.display());
     Ok(())
@@ -220,11 +236,11 @@ pub fn run(args: DesignArgs) -> Result<(), Failure> {
 
 /// `--method h2`: the modal design (the command's modal options) and LQR with the model's
 /// predictor gain as starts, BFGS on J inside `Policy::apply` (washout_core::washout::h2).
-fn run_h2(args: &DesignArgs) -> Result<(), Failure> {
+fn run_h2(args: &DesignArgs, staged: files::Staged) -> Result<(), Failure> {
     use washout_core::washout::h2::{self, Blocking, Disturbance};
-    let file = files::read_model(&args.plant)?;
+    let file = design_plant(&args.plant)?;
     let plant = file.system;
-    let rho = positive(args.effort_weight, "effort-weight")?;
+    let rho = args.effort_weight;
     let (Some(k), Some(noise_cov)) = (file.k, file.noise_cov) else {
         return Err(Failure::input(format!(
             "{}: --method h2 needs an identified model with `k` and `noise_cov` (washout identify writes them)",
@@ -295,7 +311,7 @@ fn run_h2(args: &DesignArgs) -> Result<(), Failure> {
         d.diagnostics.peak_gain,
         Vec::new(),
     ));
-    files::write_atomic(&args.output, &out.to_json())?;
+    write_controller(staged, &args.output, &out)?;
     let wd = washout::WashoutDesign {
         controller: d.controller.clone(),
         f: d.f.clone(),

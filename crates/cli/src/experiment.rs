@@ -2,23 +2,26 @@
 //!
 //! Writes `DIR/metrics.json` (every run, every phase; and medians with quartiles), the traces
 //! of run 0 as CSV (`trace_<phase>.csv`), and the Fig. 5-style time responses of run 0
-//! (`fig5.png`, `fig5.svg`); prints a summary table. Files in DIR are replaced (each is
-//! listed as it is written).
+//! (`fig5.png`, `fig5.svg`); prints a summary table. A folder that is not empty is written
+//! into only with `--force`; all files appear together at the end or none does
+//! ([`files::Outputs`]). Runs are streamed: each run's record goes to an anonymous scratch
+//! file as its batch completes, and only run 0 keeps its traces, so memory does not grow with
+//! the traces of `--runs` (what stays per run are the metrics the summaries need).
 
 use crate::fail::Failure;
-use crate::files;
+use crate::{files, numbers};
 use clap::Args;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use washout_sim::experiment::{monte_carlo, phase_names, ExperimentConfig, Phase, RunOutcome, FAMILIES};
+use washout_sim::experiment::{phase_names, ExperimentConfig, Phase, RunOutcome, FAMILIES};
 use washout_sim::stats;
 
 #[derive(Args)]
 pub struct ExperimentArgs {
     /// Number of Monte Carlo runs (seeds and operator scatter), run in parallel.
-    #[arg(long, default_value_t = 20)]
-    pub runs: usize,
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..=MAX_RUNS as i64))]
+    pub runs: u32,
     /// Base seed; run i uses streams derived from (seed, i).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -30,12 +33,22 @@ pub struct ExperimentArgs {
     #[arg(long, value_name = "FILE.json")]
     pub operator: Option<PathBuf>,
     /// Relative scatter of the operator's gains per run.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, value_parser = numbers::fraction)]
     pub scatter: f64,
     /// ρ of the design objective J = var θ + ρ var u (rad²/N²) every family is tuned for.
-    #[arg(long, default_value_t = washout_sim::experiment::EFFORT_WEIGHT)]
+    #[arg(long, default_value_t = washout_sim::experiment::EFFORT_WEIGHT, value_parser = numbers::non_negative)]
     pub effort_weight: f64,
+    /// Write into a folder that is not empty, replacing the files of the same names.
+    #[arg(long)]
+    pub force: bool,
 }
+
+/// The most runs one command does (about 2.5 CPU-seconds each): enough for any interval this
+/// experiment reports, and a bound on the per-run metrics kept for them.
+pub const MAX_RUNS: u32 = 10_000;
+
+/// The operator file's size limit: a few hundred bytes are enough.
+const MAX_OPERATOR_BYTES: u64 = 1 << 16;
 
 /// A summarized quantity of a phase.
 type Metric = fn(&Phase) -> f64;
@@ -193,30 +206,142 @@ fn summary_json(s: &stats::Summary) -> Value {
     json!({"n": s.n, "median": num(s.median), "ci95": [num(s.ci95.0), num(s.ci95.1)]})
 }
 
-pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
-    if args.runs == 0 {
-        return Err(Failure::input("--runs must be at least 1"));
+/// The record of one run in `metrics.json`.
+fn run_json(r: &RunOutcome) -> Value {
+    let mut o = serde_json::Map::new();
+    o.insert("index".into(), json!(r.index));
+    for p in &r.phases {
+        o.insert(p.name.into(), phase_json(p));
     }
-    if !(0.0..1.0).contains(&args.scatter) {
+    let ident: serde_json::Map<String, Value> = r
+        .identification
+        .iter()
+        .map(|i| {
+            (
+                i.name.to_string(),
+                json!({"duration_s": i.duration, "excitation_n": i.excitation, "samples": i.samples,
+                       "fell": i.metrics.fell, "rms_theta_dev": i.metrics.rms_theta_dev, "std_v": i.metrics.std_v}),
+            )
+        })
+        .collect();
+    o.insert("identification".into(), Value::Object(ident));
+    let designs: serde_json::Map<String, Value> = r
+        .designs
+        .iter()
+        .map(|d| {
+            (
+                d.phase.to_string(),
+                json!({"cost": d.cost.map(|c| c.total), "output_variance": d.cost.map(|c| c.output),
+                       "effort_variance": d.cost.map(|c| c.effort), "detail": d.detail,
+                       "modal_cost": d.modal_cost.map(|c| c.total)}),
+            )
+        })
+        .collect();
+    o.insert("designs".into(), Value::Object(designs));
+    o.insert("notes".into(), json!(r.notes));
+    Value::Object(o)
+}
+
+/// The operator file: a regular file, small, every key known, and parameters that describe an
+/// operator (checked with the rest of the configuration).
+fn read_operator(p: &std::path::Path) -> Result<washout_sim::operator::OperatorParams, Failure> {
+    use std::io::Read as _;
+    let (file, len) = files::open_regular(p)?;
+    let mut text = String::new();
+    if len > MAX_OPERATOR_BYTES
+        || file
+            .take(MAX_OPERATOR_BYTES + 1)
+            .read_to_string(&mut text)
+            .map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))? as u64
+            > MAX_OPERATOR_BYTES
+    {
         return Err(Failure::input(format!(
-            "--scatter must be in [0, 1), got {}",
-            args.scatter
+            "{} is larger than {} KiB; an operator file is a few hundred bytes",
+            p.display(),
+            MAX_OPERATOR_BYTES >> 10
         )));
     }
+    let bad = |e: serde_json::Error| Failure::input(format!("{}: {e}", p.display()));
+    let value: Value = serde_json::from_str(&text).map_err(bad)?;
+    if !value.is_object() {
+        return Err(Failure::input(format!(
+            "{}: an operator file is a JSON object of parameters, e.g. {{\"delay\": 0.2}}",
+            p.display()
+        )));
+    }
+    serde_json::from_value(value).map_err(bad)
+}
+
+/// The files the command writes into `out` (the pole map only when run 0 has poles to show,
+/// traces only for the phases run 0 reached).
+fn plan_outputs(args: &ExperimentArgs, inputs: &[&std::path::Path]) -> Result<files::Outputs, Failure> {
+    let out = &args.out;
+    match std::fs::symlink_metadata(out) {
+        Ok(m) if !m.is_dir() => {
+            return Err(Failure::input(format!(
+                "--out {} exists and is not a folder",
+                out.display()
+            )));
+        }
+        Ok(_) => {
+            let busy = std::fs::read_dir(out)
+                .map_err(|e| Failure::input(format!("cannot read the folder {}: {e}", out.display())))?
+                .next()
+                .is_some();
+            if busy && !args.force {
+                return Err(Failure::input(format!(
+                    "--out {} is not empty; pass --force to replace the files of the same names in it",
+                    out.display()
+                )));
+            }
+        }
+        Err(_) => {}
+    }
+    let mut plan = files::Outputs::new(inputs, args.force);
+    plan.plan("--out", &out.join("metrics.json"), &[])?;
+    for ph in phase_names() {
+        plan.plan_optional("--out", &out.join(format!("trace_{ph}.csv")), &[])?;
+    }
+    for ext in ["png", "svg"] {
+        plan.plan("--out", &out.join(format!("fig5.{ext}")), &[])?;
+        plan.plan("--out", &out.join(format!("spectra.{ext}")), &[])?;
+        plan.plan_optional("--out", &out.join(format!("poles.{ext}")), &[])?;
+    }
+    Ok(plan)
+}
+
+/// The trace of a phase as CSV.
+fn trace_csv(tr: &washout_sim::sampled::Trace) -> String {
+    let mut s = String::from("t,theta,x,v,u,alpha,gain\n");
+    for k in 0..tr.t.len() {
+        let _ = writeln!(
+            s,
+            "{:.2},{},{},{},{},{},{}",
+            tr.t[k], tr.theta[k], tr.x[k], tr.v[k], tr.u[k], tr.alpha[k], tr.gain[k]
+        );
+    }
+    s
+}
+
+/// Writes `metrics.json` to `path`: `doc` with the per-run records of `scratch` (comma-separated
+/// JSON objects) as its `runs` array.
+fn write_metrics(path: &std::path::Path, doc: &Value, mut scratch: std::fs::File) -> std::io::Result<()> {
+    use std::io::{Seek as _, Write as _};
+    let head = serde_json::to_string_pretty(doc).map_err(std::io::Error::other)?;
+    let head = head.trim_end().strip_suffix('}').unwrap_or(&head).trim_end();
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write!(f, "{head},\n  \"runs\": [\n")?;
+    scratch.rewind()?;
+    std::io::copy(&mut scratch, &mut f)?;
+    writeln!(f, "\n  ]\n}}")?;
+    f.into_inner().map_err(|e| e.into_error())?.sync_all()
+}
+
+pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
     let operator = match &args.operator {
         None => Default::default(),
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))?;
-            serde_json::from_str(&text).map_err(|e| Failure::input(format!("{}: {e}", p.display())))?
-        }
+        Some(p) => read_operator(p)?,
     };
-    if !(args.effort_weight.is_finite() && args.effort_weight >= 0.0) {
-        return Err(Failure::input(format!(
-            "--effort-weight must be >= 0, got {}",
-            args.effort_weight
-        )));
-    }
     let cfg = ExperimentConfig {
         seed: args.seed,
         scatter: args.scatter,
@@ -224,54 +349,46 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
         operator,
         ..Default::default()
     };
-    let bar = indicatif::ProgressBar::new(args.runs as u64);
+    cfg.validate().map_err(|e| match &args.operator {
+        Some(p) => Failure::input(format!("{}: {e}", p.display())),
+        None => Failure::input(e.to_string()),
+    })?;
+    let inputs: Vec<&std::path::Path> = args.operator.iter().map(|p| p.as_path()).collect();
+    let staged = plan_outputs(&args, &inputs)?.stage()?;
+    let nruns = args.runs as usize;
+    let bar = indicatif::ProgressBar::new(nruns as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let t0 = std::time::Instant::now();
-    let runs = monte_carlo(&cfg, args.runs, &|| bar.inc(1));
+    // Each run's record goes to an anonymous scratch file (gone with the process, whatever
+    // happens); only run 0 keeps its traces, and the others keep what the summaries need.
+    let scratch = tempfile::tempfile().map_err(|e| Failure::input(format!("cannot create a scratch file: {e}")))?;
+    let mut scratch = std::io::BufWriter::new(scratch);
+    let mut scratch_err = None;
+    let mut runs: Vec<RunOutcome> = Vec::with_capacity(nruns);
+    washout_sim::experiment::monte_carlo_streamed(&cfg, nruns, &|i| i == 0, &|| bar.inc(1), &mut |mut r| {
+        use std::io::Write as _;
+        let sep = if r.index == 0 { "" } else { ",\n" };
+        if let Err(e) = write!(scratch, "{sep}{}", run_json(&r)) {
+            scratch_err.get_or_insert(e);
+        }
+        if r.index != 0 {
+            r.models = Vec::new();
+            r.notes.shrink_to_fit();
+        }
+        runs.push(r);
+    });
     bar.finish_and_clear();
     let elapsed = t0.elapsed().as_secs_f64();
+    if let Some(e) = scratch_err {
+        return Err(Failure::input(format!("cannot write the scratch file: {e}")));
+    }
+    let scratch = scratch
+        .into_inner()
+        .map_err(|e| Failure::input(format!("cannot write the scratch file: {}", e.error())))?;
 
-    // metrics.json
-    let per_run: Vec<Value> = runs
-        .iter()
-        .map(|r| {
-            let mut o = serde_json::Map::new();
-            o.insert("index".into(), json!(r.index));
-            for p in &r.phases {
-                o.insert(p.name.into(), phase_json(p));
-            }
-            let ident: serde_json::Map<String, Value> = r
-                .identification
-                .iter()
-                .map(|i| {
-                    (
-                        i.name.to_string(),
-                        json!({"duration_s": i.duration, "excitation_n": i.excitation, "samples": i.samples,
-                               "fell": i.metrics.fell, "rms_theta_dev": i.metrics.rms_theta_dev, "std_v": i.metrics.std_v}),
-                    )
-                })
-                .collect();
-            o.insert("identification".into(), Value::Object(ident));
-            let designs: serde_json::Map<String, Value> = r
-                .designs
-                .iter()
-                .map(|d| {
-                    (
-                        d.phase.to_string(),
-                        json!({"cost": d.cost.map(|c| c.total), "output_variance": d.cost.map(|c| c.output),
-                               "effort_variance": d.cost.map(|c| c.effort), "detail": d.detail,
-                               "modal_cost": d.modal_cost.map(|c| c.total)}),
-                    )
-                })
-                .collect();
-            o.insert("designs".into(), Value::Object(designs));
-            o.insert("notes".into(), json!(r.notes));
-            Value::Object(o)
-        })
-        .collect();
     let metric_fns: [(&str, Metric); 6] = [
         ("rms_theta_dev", |p| p.metrics.rms_theta_dev),
         ("std_v", |p| p.metrics.std_v),
@@ -328,28 +445,18 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
                    "ramp_rad_per_s": cfg.ramp, "drift": {"amplitude_rad": cfg.drift.0, "period_s": cfg.drift.1},
                    "bootstrap_resamples": stats::RESAMPLES,
                    "operator": serde_json::to_value(cfg.operator).unwrap_or(Value::Null)},
-        "summary": summary, "paired": paired, "design_cost": costs_json, "runs": per_run, "elapsed_s": elapsed,
+        "summary": summary, "paired": paired, "design_cost": costs_json, "elapsed_s": elapsed,
     });
     let out = &args.out;
-    let mut written = Vec::new();
-    let json_path = out.join("metrics.json");
-    files::write_atomic(&json_path, &serde_json::to_string_pretty(&doc).unwrap_or_default())?;
-    written.push(json_path);
+    write_metrics(&staged.path(&out.join("metrics.json")), &doc, scratch)
+        .map_err(|e| Failure::input(format!("cannot write {}: {e}", out.join("metrics.json").display())))?;
     // Traces and the figure of run 0.
     if let Some(r0) = runs.first() {
         for p in &r0.phases {
-            let tr = &p.result.trace;
-            let mut s = String::from("t,theta,x,v,u,alpha,gain\n");
-            for k in 0..tr.t.len() {
-                let _ = writeln!(
-                    s,
-                    "{:.2},{},{},{},{},{},{}",
-                    tr.t[k], tr.theta[k], tr.x[k], tr.v[k], tr.u[k], tr.alpha[k], tr.gain[k]
-                );
-            }
-            let path = out.join(format!("trace_{}.csv", p.name));
-            files::write_atomic(&path, &s)?;
-            written.push(path);
+            staged.write(
+                &out.join(format!("trace_{}.csv", p.name)),
+                trace_csv(&p.result.trace).as_bytes(),
+            )?;
         }
         let series = |f: &dyn Fn(&washout_sim::sampled::Trace, usize) -> f64| -> Vec<washout_plot::Series> {
             r0.phases
@@ -424,11 +531,10 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
             code: 1,
         };
         for ext in ["png", "svg"] {
-            let path = out.join(format!("spectra.{ext}"));
+            let path = staged.path(&out.join(format!("spectra.{ext}")));
             washout_plot::time_panels(&path, "spectra (run 0)", "frequency (Hz)", &spectra).map_err(plot_err)?;
-            written.push(path);
             if !pole_sets.is_empty() {
-                let path = out.join(format!("poles.{ext}"));
+                let path = staged.path(&out.join(format!("poles.{ext}")));
                 washout_plot::pole_map(
                     &path,
                     "poles of the identified models and controllers (run 0)",
@@ -436,28 +542,24 @@ pub fn run(args: ExperimentArgs) -> Result<(), Failure> {
                     true,
                 )
                 .map_err(plot_err)?;
-                written.push(path);
             }
         }
         for ext in ["png", "svg"] {
-            let path = out.join(format!("fig5.{ext}"));
+            let path = staged.path(&out.join(format!("fig5.{ext}")));
             washout_plot::time_panels(
                 &path,
                 "manual control only / initial / tuned washout controller (run 0)",
                 "time (s)",
                 &panels,
             )
-            .map_err(|e| Failure {
-                message: e.to_string(),
-                code: 1,
-            })?;
-            written.push(path);
+            .map_err(plot_err)?;
         }
     }
+    let written = staged.commit()?;
     // Summary tables.
     println!(
         "{} runs in {elapsed:.1} s (seed {}); every phase scored without excitation; a fall counts as the worst outcome (inf)",
-        args.runs, args.seed
+        nruns, args.seed
     );
     println!(
         "{:<22} {:>4} {:>4} {:>6} {:>4}  {:>26} {:>26} {:>22} {:>22}",

@@ -11,6 +11,7 @@ mod fail;
 mod files;
 mod identify;
 mod inspect;
+mod numbers;
 mod poles;
 mod report;
 

@@ -58,4 +58,24 @@ mod tests {
         assert!(parse_list("0.5,,0.2").is_err());
         assert_eq!(parse_list("-1,-2").unwrap().len(), 2);
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 5000, failure_persistence: None, rng_seed: proptest::test_runner::RngSeed::Fixed(5), ..Default::default() })]
+
+        /// Any text: a list of finite poles or a one-line error, never a panic.
+        #[test]
+        fn any_text_is_a_pole_list_or_one_line(s in "\\PC{0,40}") {
+            match parse_list(&s) {
+                Ok(ps) => proptest::prop_assert!(ps.iter().all(|p| p.re.is_finite() && p.im.is_finite())),
+                Err(e) => proptest::prop_assert!(!e.is_empty() && !e.contains('\n')),
+            }
+        }
+
+        /// Printed poles read back exactly (the `re±imi` form of the docs).
+        #[test]
+        fn printed_poles_read_back(re in -1e3f64..1e3, im in -1e3f64..1e3) {
+            let text = format!("{re}{im:+}i");
+            proptest::prop_assert_eq!(parse_pole(&text).unwrap(), C64::new(re, im));
+        }
+    }
 }

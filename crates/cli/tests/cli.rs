@@ -13,6 +13,9 @@ use tempfile::TempDir;
 use washout_core::format::ModelFile;
 use washout_core::{washout, Domain, StateSpace, C64};
 
+#[path = "cli/hardening.rs"]
+mod hardening;
+
 // ---------------------------------------------------------------------------------------------
 // Running the binary
 // ---------------------------------------------------------------------------------------------

@@ -4,8 +4,12 @@
 //! Matrices are arrays of rows; `dt` absent or `null` means continuous time; an empty `a`
 //! means a static gain (then `b` and `c` may be empty, their other dimension taken from `d`).
 //! Identified models add `k` (n×m) and `noise_cov` (m×m); designed washout controllers add
-//! `f` (r×n), `l` (n×m), `"kind": "washout"` and the design's `margins`. Unknown fields are
-//! ignored.
+//! `f` (r×n), `l` (n×m), `"kind": "washout"` and the design's `margins`.
+//!
+//! Nothing is read that could be misread: an unknown key is an error that suggests the key
+//! that was probably meant (`Ts` → `dt`), a model needs at least one input and one output, and
+//! its size is bounded ([`MAX_STATES`], [`MAX_CHANNELS`]; the command line also caps the file
+//! at [`MAX_FILE_BYTES`]).
 
 use crate::error::{Error, Result};
 use crate::lti::{Domain, StateSpace};
@@ -35,6 +39,7 @@ pub struct ModelFile {
 /// controller file under `"margins"`. Margins that do not exist (e.g. the gain margins of a
 /// MIMO loop) are absent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct MarginRecord {
     /// min_ω σ_min(I − P K): the distance of the loop from instability.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -76,9 +81,185 @@ impl MarginRecord {
     }
 }
 
-type Rows = Vec<Vec<f64>>;
+/// The largest model file the command line reads (64 MiB): far above any model this toolkit
+/// designs for, far below what would exhaust memory.
+pub const MAX_FILE_BYTES: u64 = 64 << 20;
+/// The largest state dimension accepted: the designs are O(n³) dense computations (Schur
+/// forms, Riccati, frequency sweeps), seconds at this size and hours at n = 3000.
+pub const MAX_STATES: usize = 400;
+/// The largest number of inputs or of outputs accepted.
+pub const MAX_CHANNELS: usize = 100;
+
+/// Names other tools use for our keys.
+const ALIASES: [(&str, &str); 12] = [
+    ("ts", "dt"),
+    ("t", "dt"),
+    ("sample_time", "dt"),
+    ("sampling_time", "dt"),
+    ("sampletime", "dt"),
+    ("dt_s", "dt"),
+    ("period", "dt"),
+    ("kalman_gain", "k"),
+    ("noise", "noise_cov"),
+    ("noisecov", "noise_cov"),
+    ("cov", "noise_cov"),
+    ("type", "kind"),
+];
+
+/// The error for an unknown key `key` among `known`, with the key probably meant: an alias,
+/// the same key in another case, a key it begins with (or that begins with it), or one at
+/// edit distance ≤ 2.
+fn unknown_key(key: &str, known: &[&str], place: &str) -> Error {
+    let lower = key.to_ascii_lowercase();
+    let hint = ALIASES
+        .iter()
+        .find(|(alias, _)| *alias == lower)
+        .map(|(_, to)| *to)
+        .filter(|to| known.contains(to))
+        .or_else(|| known.iter().copied().find(|k| *k == lower))
+        .or_else(|| {
+            // `noise_covariance` → `noise_cov`, `marg` → `margins`.
+            known
+                .iter()
+                .copied()
+                .filter(|k| k.len() >= 2 && lower.len() >= 2)
+                .find(|k| lower.starts_with(k) || k.starts_with(lower.as_str()))
+        })
+        .or_else(|| {
+            known
+                .iter()
+                .copied()
+                .map(|k| (edit_distance(&lower, k), k))
+                .filter(|(d, _)| *d <= 2)
+                .min_by_key(|(d, _)| *d)
+                .map(|(_, k)| k)
+        });
+    let shown: String = key.chars().take(40).collect();
+    Error::Format(match hint {
+        Some(h) => format!("unknown key `{shown}`{place}: did you mean `{h}`?"),
+        None => format!("unknown key `{shown}`{place} (known keys: {})", known.join(", ")),
+    })
+}
+
+/// Levenshtein distance (short keys only: the caller bounds the work by the key lengths).
+fn edit_distance(a: &str, b: &str) -> usize {
+    let a: Vec<char> = a.chars().take(64).collect();
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.iter().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            cur[j + 1] = (prev[j] + usize::from(ca != cb)).min(prev[j + 1] + 1).min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// A serde error, with the key probably meant when it is an unknown key (serde_json says
+/// "unknown field `Ts`, expected one of `a`, `b`, …").
+fn format_error(e: serde_json::Error) -> Error {
+    let text = e.to_string();
+    if let Some(rest) = text.strip_prefix("unknown field `") {
+        let key = rest.split('`').next().unwrap_or_default();
+        let known: Vec<&str> = rest
+            .split_once("expected ")
+            .map(|(_, list)| list.split('`').skip(1).step_by(2).collect())
+            .unwrap_or_default();
+        let place = if known.contains(&"modulus_margin") {
+            " in `margins`"
+        } else {
+            ""
+        };
+        return unknown_key(key, &known, place);
+    }
+    Error::Format(text)
+}
+
+/// Rows of a matrix, refused while reading once there are more than [`MAX_STATES`] rows or
+/// columns (so a huge file is refused before it is held in memory).
+#[derive(Default)]
+struct Rows(Vec<Vec<f64>>);
+
+impl std::ops::Deref for Rows {
+    type Target = Vec<Vec<f64>>;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl Serialize for Rows {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        self.0.serialize(s)
+    }
+}
+
+/// The bound of [`Rows`]: no matrix of a model within the limits is larger in either direction.
+const MAX_DIM: usize = if MAX_STATES > MAX_CHANNELS {
+    MAX_STATES
+} else {
+    MAX_CHANNELS
+};
+
+struct Bounded<T>(std::marker::PhantomData<T>);
+
+impl<'de> serde::de::Visitor<'de> for Bounded<f64> {
+    type Value = Vec<f64>;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "a row of numbers")
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Vec<f64>, A::Error> {
+        let mut row = Vec::new();
+        while let Some(v) = seq.next_element::<f64>()? {
+            if row.len() == MAX_DIM {
+                return Err(serde::de::Error::custom(too_large()));
+            }
+            row.push(v);
+        }
+        Ok(row)
+    }
+}
+
+struct Row(Vec<f64>);
+
+impl<'de> Deserialize<'de> for Row {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_seq(Bounded::<f64>(std::marker::PhantomData)).map(Row)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for Bounded<Row> {
+    type Value = Vec<Vec<f64>>;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "a matrix as an array of rows")
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
+        let mut rows = Vec::new();
+        while let Some(Row(r)) = seq.next_element::<Row>()? {
+            if rows.len() == MAX_DIM {
+                return Err(serde::de::Error::custom(too_large()));
+            }
+            rows.push(r);
+        }
+        Ok(rows)
+    }
+}
+
+impl<'de> Deserialize<'de> for Rows {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_seq(Bounded::<Row>(std::marker::PhantomData)).map(Rows)
+    }
+}
+
+fn too_large() -> String {
+    format!(
+        "a matrix with more than {MAX_DIM} rows or columns: at most {MAX_STATES} states and \
+         {MAX_CHANNELS} inputs and outputs are accepted"
+    )
+}
 
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct Raw {
     a: Rows,
     b: Rows,
@@ -116,11 +297,16 @@ impl ModelFile {
 
     /// Parses and validates a model from JSON text.
     pub fn from_json(text: &str) -> Result<Self> {
-        let raw: Raw = serde_json::from_str(text).map_err(|e| Error::Format(e.to_string()))?;
+        let raw: Raw = serde_json::from_str(text).map_err(format_error)?;
         let d = matrix(&raw.d, "d", None)?;
         let (m, r) = d.shape();
         let a = matrix(&raw.a, "a", Some(0))?;
         let n = a.nrows();
+        if n > MAX_STATES {
+            return Err(Error::Dimension(format!(
+                "the model has {n} states; at most {MAX_STATES} are accepted"
+            )));
+        }
         let b = matrix(&raw.b, "b", (n == 0).then_some(r))?;
         let b = if n == 0 && b.nrows() == 0 {
             DMatrix::zeros(0, r)
@@ -138,6 +324,17 @@ impl ModelFile {
             Some(dt) => Domain::discrete(dt)?,
         };
         let system = StateSpace::new(a, b, c, d, domain)?;
+        let (r, m) = (system.ninputs(), system.noutputs());
+        if r == 0 || m == 0 {
+            return Err(Error::Dimension(format!(
+                "the model has {r} input(s) and {m} output(s); it needs at least one of each"
+            )));
+        }
+        if r > MAX_CHANNELS || m > MAX_CHANNELS {
+            return Err(Error::Dimension(format!(
+                "the model has {r} inputs and {m} outputs; at most {MAX_CHANNELS} of each are accepted"
+            )));
+        }
         let opt = |rows: &Option<Rows>, name: &str, shape: (usize, usize)| -> Result<Option<DMatrix<f64>>> {
             match rows {
                 None => Ok(None),
@@ -174,6 +371,12 @@ impl ModelFile {
             None => None,
             Some(rows) => Some(matrix(rows, "l", None)?),
         };
+        if let Some(kind) = raw.kind.as_deref().filter(|k| *k != "washout") {
+            let shown: String = kind.chars().take(40).collect();
+            return Err(Error::Format(format!(
+                "unknown `kind` \"{shown}\" (the only kind is \"washout\", or no `kind` for a plain model)"
+            )));
+        }
         Ok(ModelFile {
             system,
             k,
@@ -206,7 +409,7 @@ impl ModelFile {
 }
 
 fn rows(m: &DMatrix<f64>) -> Rows {
-    (0..m.nrows()).map(|i| m.row(i).iter().copied().collect()).collect()
+    Rows((0..m.nrows()).map(|i| m.row(i).iter().copied().collect()).collect())
 }
 
 /// Matrix from an array of rows; `empty_cols` gives the column count to use for `[]`.
@@ -233,7 +436,8 @@ mod tests {
 
     #[test]
     fn round_trip_and_errors() {
-        let text = r#"{"a": [[0.9, 0.1], [0.0, 0.8]], "b": [[0.0], [1.0]], "c": [[1.0, 0.0]], "d": [[0.0]], "dt": 0.02, "extra": 1}"#;
+        let text =
+            r#"{"a": [[0.9, 0.1], [0.0, 0.8]], "b": [[0.0], [1.0]], "c": [[1.0, 0.0]], "d": [[0.0]], "dt": 0.02}"#;
         let m = ModelFile::from_json(text).unwrap();
         assert_eq!(m.system.dt(), Some(0.02));
         assert_eq!(m.system.a()[(0, 1)], 0.1);

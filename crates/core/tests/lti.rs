@@ -7,6 +7,8 @@
 //! Looser ones are explained where they are used.
 
 mod common;
+#[path = "lti/format.rs"]
+mod format;
 use common::{json_cvec as cvec, json_matrix as mat, pole_set_distance, spread_exponents};
 
 use nalgebra::DMatrix;

@@ -68,6 +68,64 @@ pub struct ExperimentConfig {
     pub operator: OperatorParams,
 }
 
+/// A setting of the procedure that cannot be run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    #[error(transparent)]
+    Operator(#[from] crate::operator::OperatorError),
+    #[error("{name} = {value:?}: {rule}")]
+    Setting {
+        name: &'static str,
+        value: f64,
+        rule: &'static str,
+    },
+}
+
+/// The sample time of every run (s).
+pub const SAMPLE_TIME: f64 = 0.02;
+
+impl ExperimentConfig {
+    /// Checks the settings before anything runs: positive finite durations, finite
+    /// excitation ≥ 0, scatter in [0, 1), effort weight ≥ 0, and an operator that fits the
+    /// shortest run ([`OperatorParams::validate`]).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let setting = |name, value: f64, ok: bool, rule| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(ConfigError::Setting { name, value, rule })
+            }
+        };
+        setting("duration", self.duration, self.duration > 0.0, "must be > 0 s")?;
+        setting(
+            "ident_duration",
+            self.ident_duration,
+            self.ident_duration > 0.0,
+            "must be > 0 s",
+        )?;
+        setting("excitation", self.excitation, self.excitation >= 0.0, "must be >= 0 N")?;
+        setting(
+            "scatter",
+            self.scatter,
+            (0.0..1.0).contains(&self.scatter),
+            "must be in [0, 1)",
+        )?;
+        setting(
+            "effort_weight",
+            self.effort_weight,
+            self.effort_weight >= 0.0,
+            "must be >= 0",
+        )?;
+        setting("keep", self.keep, self.keep >= 0.0, "must be >= 0")?;
+        setting("ramp", self.ramp, true, "must be finite")?;
+        setting("drift amplitude", self.drift.0, true, "must be finite")?;
+        setting("drift period", self.drift.1, self.drift.1 > 0.0, "must be > 0 s")?;
+        self.operator
+            .validate(SAMPLE_TIME, self.duration.min(self.ident_duration))?;
+        Ok(())
+    }
+}
+
 impl Default for ExperimentConfig {
     fn default() -> Self {
         ExperimentConfig {
@@ -141,6 +199,15 @@ pub struct RunOutcome {
     pub notes: Vec<String>,
     /// Poles of the identified models and of the applied controllers, labelled.
     pub models: Vec<(String, Vec<washout_core::C64>)>,
+}
+
+impl RunOutcome {
+    /// Frees the time series of every phase (the metrics stay).
+    pub fn drop_traces(&mut self) {
+        for p in &mut self.phases {
+            p.result.trace = Default::default();
+        }
+    }
 }
 
 fn record(r: &RunResult, from: usize, dt: f64) -> Option<IoData> {
@@ -259,15 +326,40 @@ pub fn conventional(model: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>) -> w
 /// Runs `runs` procedures in parallel (rayon); the outcomes are in run order and each depends
 /// only on (seed, index), so the thread count does not change any number.
 pub fn monte_carlo(cfg: &ExperimentConfig, runs: usize, progress: &(dyn Fn() + Sync)) -> Vec<RunOutcome> {
+    let mut out = Vec::with_capacity(runs.min(1 << 12));
+    monte_carlo_streamed(cfg, runs, &|_| true, progress, &mut |r| out.push(r));
+    out
+}
+
+/// [`monte_carlo`] in batches of a few runs per thread, handing each outcome to `sink` in run
+/// order as soon as its batch is done: memory does not grow with `runs`. Runs for which
+/// `keep_traces(index)` is false lose their traces (1.5 MB per run) before they reach `sink`.
+pub fn monte_carlo_streamed(
+    cfg: &ExperimentConfig,
+    runs: usize,
+    keep_traces: &(dyn Fn(usize) -> bool + Sync),
+    progress: &(dyn Fn() + Sync),
+    sink: &mut dyn FnMut(RunOutcome),
+) {
     use rayon::prelude::*;
-    (0..runs)
-        .into_par_iter()
-        .map(|i| {
-            let r = run_procedure(cfg, i);
-            progress();
-            r
-        })
-        .collect()
+    let batch = 4 * rayon::current_num_threads().max(1);
+    let mut start = 0;
+    while start < runs {
+        let end = runs.min(start + batch);
+        let done: Vec<RunOutcome> = (start..end)
+            .into_par_iter()
+            .map(|i| {
+                let mut r = run_procedure(cfg, i);
+                if !keep_traces(i) {
+                    r.drop_traces();
+                }
+                progress();
+                r
+            })
+            .collect();
+        done.into_iter().for_each(&mut *sink);
+        start = end;
+    }
 }
 
 /// Runs the whole procedure for run `index`.
@@ -485,7 +577,7 @@ fn tuned_family(
 /// so far and a note saying why.
 fn procedure(cfg: &ExperimentConfig, index: usize, out: &mut RunOutcome) -> Option<()> {
     let plant = InclinedPendulum::default();
-    let h = 0.02;
+    let h = SAMPLE_TIME;
     let alpha = plant.params.alpha;
     let base = cfg.seed.wrapping_mul(1_000_003).wrapping_add(index as u64 * 97);
     let mut scatter_rng = ChaCha8Rng::seed_from_u64(base);

@@ -68,7 +68,93 @@ impl Default for OperatorParams {
     }
 }
 
+/// An operator parameter that cannot describe an operator.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("operator parameter `{name}` = {value:?}: {rule}")]
+pub struct OperatorError {
+    pub name: &'static str,
+    pub value: f64,
+    pub rule: String,
+}
+
+/// The longest delay line [`Operator::new`] builds (2¹⁶ samples, 22 min at 20 ms): a guard
+/// for parameters that skipped [`OperatorParams::validate`], never reached by valid ones.
+pub const MAX_DELAY_SAMPLES: usize = 1 << 16;
+
 impl OperatorParams {
+    /// Checks that these parameters describe an operator sampled at `h` in runs of
+    /// `shortest_run` seconds: every value finite; the delay, muscle lag, noise levels,
+    /// remnant corner, tremor amplitude and jitter ≥ 0; trim error in [0, 1); the tremor band
+    /// ordered, ≥ 0 and below the Nyquist frequency 1/(2h); the delay shorter than the run.
+    pub fn validate(&self, h: f64, shortest_run: f64) -> Result<(), OperatorError> {
+        let bad = |name: &'static str, value: f64, rule: String| Err(OperatorError { name, value, rule });
+        let all = [
+            ("delay", self.delay),
+            ("muscle_lag", self.muscle_lag),
+            ("k_x", self.k_x),
+            ("k_v", self.k_v),
+            ("k_phi", self.k_phi),
+            ("k_omega", self.k_omega),
+            ("k_a", self.k_a),
+            ("k_i", self.k_i),
+            ("trim_err", self.trim_err),
+            ("remnant_std", self.remnant_std),
+            ("remnant_corner", self.remnant_corner),
+            ("tremor_amp", self.tremor_amp),
+            ("tremor_band", self.tremor_band.0),
+            ("tremor_band", self.tremor_band.1),
+            ("tremor_jitter", self.tremor_jitter),
+        ];
+        if let Some((name, v)) = all.iter().find(|(_, v)| !v.is_finite()) {
+            return bad(name, *v, "must be a finite number".into());
+        }
+        if let Some(v) = self.obs_std.iter().find(|v| !v.is_finite()) {
+            return bad("obs_std", *v, "must be finite numbers".into());
+        }
+        let non_negative = [
+            ("delay", self.delay),
+            ("muscle_lag", self.muscle_lag),
+            ("trim_err", self.trim_err),
+            ("remnant_std", self.remnant_std),
+            ("remnant_corner", self.remnant_corner),
+            ("tremor_amp", self.tremor_amp),
+            ("tremor_band", self.tremor_band.0),
+            ("tremor_jitter", self.tremor_jitter),
+        ];
+        if let Some((name, v)) = non_negative.iter().find(|(_, v)| *v < 0.0) {
+            return bad(name, *v, "must be >= 0".into());
+        }
+        if let Some(v) = self.obs_std.iter().find(|v| **v < 0.0) {
+            return bad("obs_std", *v, "every standard deviation must be >= 0".into());
+        }
+        if self.trim_err >= 1.0 {
+            return bad("trim_err", self.trim_err, "must be below 1 (a relative error)".into());
+        }
+        let (lo, hi) = self.tremor_band;
+        if hi < lo {
+            return bad(
+                "tremor_band",
+                hi,
+                format!("the upper edge is below the lower edge {lo} Hz"),
+            );
+        }
+        if hi > 0.5 / h {
+            return bad(
+                "tremor_band",
+                hi,
+                format!("must stay below the Nyquist frequency {} Hz", 0.5 / h),
+            );
+        }
+        if self.delay >= shortest_run {
+            return bad(
+                "delay",
+                self.delay,
+                format!("must be shorter than the run ({shortest_run} s)"),
+            );
+        }
+        Ok(())
+    }
+
     /// The same operator with its five feedback gains scattered by U(1 ± `scatter`) (for
     /// Monte Carlo over operators), drawn from `rng`.
     pub fn scattered(&self, scatter: f64, rng: &mut ChaCha8Rng) -> OperatorParams {
@@ -105,7 +191,8 @@ impl Operator {
     /// An operator sampled at `h` who starts trimmed at `holding_force` (with its trim error),
     /// drawing everything from `rng`.
     pub fn new(p: OperatorParams, h: f64, holding_force: f64, mut rng: ChaCha8Rng) -> Self {
-        let n = (p.delay / h).round() as usize;
+        // `as` saturates (NaN → 0); valid parameters give at most a run's length.
+        let n = ((p.delay / h).round() as usize).min(MAX_DELAY_SAMPLES);
         let delta = p.trim_err * (2.0 * rng.random::<f64>() - 1.0);
         let f_tremor = p.tremor_band.0 + (p.tremor_band.1 - p.tremor_band.0) * rng.random::<f64>();
         let psi = 2.0 * std::f64::consts::PI * rng.random::<f64>();
@@ -119,7 +206,12 @@ impl Operator {
             n_m: 0.0,
             psi,
             f_tremor,
-            a: (-h / p.muscle_lag).exp(),
+            // No lag for T_N = 0 (also −0, for which −h/T_N would be +∞).
+            a: if p.muscle_lag > 0.0 {
+                (-h / p.muscle_lag).exp()
+            } else {
+                0.0
+            },
             am,
             bm: (1.0 - am * am).sqrt(),
             rng,

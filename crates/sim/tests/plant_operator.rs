@@ -143,3 +143,121 @@ fn reference_operator_statistics() {
     assert!((0.12..0.20).contains(&sv), "median std(v) {sv}");
     assert!(mx < 0.6, "median max |x| {mx}");
 }
+
+#[test]
+fn operator_parameters_are_validated() {
+    let ok = OperatorParams::default();
+    assert_eq!(ok.validate(0.02, 20.0), Ok(()));
+    type Edit = fn(&mut OperatorParams);
+    let cases: [(Edit, &str); 10] = [
+        (|p| p.delay = 1e300, "delay"),
+        (|p| p.delay = -0.01, "delay"),
+        (|p| p.delay = f64::NAN, "delay"),
+        (|p| p.muscle_lag = -0.08, "muscle_lag"),
+        (|p| p.remnant_std = -0.03, "remnant_std"),
+        (|p| p.obs_std[3] = -1.0, "obs_std"),
+        (|p| p.tremor_band = (12.0, 8.0), "tremor_band"),
+        (|p| p.tremor_band = (8.0, 30.0), "tremor_band"),
+        (|p| p.trim_err = 1.0, "trim_err"),
+        (|p| p.k_phi = f64::INFINITY, "k_phi"),
+    ];
+    for (edit, name) in cases {
+        let mut p = ok;
+        edit(&mut p);
+        let e = p.validate(0.02, 20.0).unwrap_err();
+        assert_eq!(e.name, name, "{e}");
+    }
+    // The delay must be shorter than the run.
+    let p = OperatorParams { delay: 0.5, ..ok };
+    assert!(p.validate(0.02, 1.0).is_ok() && p.validate(0.02, 0.5).is_err());
+    // T_N = −0 passes (it is ≥ 0) and means no lag, as 0 does.
+    let p = OperatorParams { muscle_lag: -0.0, ..ok };
+    assert!(p.validate(0.02, 20.0).is_ok());
+    let mut op = Operator::new(p, 0.02, 0.5, ChaCha8Rng::seed_from_u64(2));
+    assert!((0..10).all(|_| op.step([0.01, 0.0, 0.02, 0.0, 0.0]).is_finite()));
+    // Unvalidated parameters never make the constructor panic or allocate without bound.
+    let plant = InclinedPendulum::default();
+    let huge = OperatorParams { delay: 1e300, ..ok };
+    let mut op = Operator::new(huge, 0.02, plant.holding_force(), ChaCha8Rng::seed_from_u64(1));
+    assert!(op.step([0.0; 5]).is_finite());
+}
+
+mod operator_json {
+    use super::*;
+    use proptest::prelude::*;
+
+    const KEYS: [&str; 15] = [
+        "delay",
+        "muscle_lag",
+        "k_x",
+        "k_v",
+        "k_phi",
+        "k_omega",
+        "k_a",
+        "k_i",
+        "trim_err",
+        "obs_std",
+        "remnant_std",
+        "remnant_corner",
+        "tremor_amp",
+        "tremor_band",
+        "tremor_jitter",
+    ];
+
+    /// A JSON object with some keys (or near-keys) and values of any JSON type.
+    fn near_valid() -> impl Strategy<Value = String> {
+        let value = prop_oneof![
+            any::<f64>().prop_map(|v| format!("{v:e}")),
+            (-1e3f64..1e3).prop_map(|v| v.to_string()),
+            Just("null".to_string()),
+            Just("\"0.2\"".to_string()),
+            (any::<f64>(), any::<f64>()).prop_map(|(a, b)| format!("[{a:e}, {b:e}]")),
+            prop::collection::vec(-1.0f64..1.0, 0..7)
+                .prop_map(|v| format!("[{}]", v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","))),
+        ];
+        let key = prop_oneof![(0..KEYS.len()).prop_map(|i| KEYS[i].to_string()), "[a-z_]{1,12}",];
+        prop::collection::vec((key, value), 0..6).prop_map(|kv| {
+            let body: Vec<String> = kv.iter().map(|(k, v)| format!("\"{k}\": {v}")).collect();
+            format!("{{{}}}", body.join(", "))
+        })
+    }
+
+    /// Every number in a JSON value.
+    fn numbers(v: &serde_json::Value) -> Vec<f64> {
+        match v {
+            serde_json::Value::Number(n) => n.as_f64().into_iter().collect(),
+            serde_json::Value::Array(a) => a.iter().flat_map(numbers).collect(),
+            serde_json::Value::Object(o) => o.values().flat_map(numbers).collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 3000, failure_persistence: None, rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
+
+        /// Parsed and validated, or refused in one line; a validated operator runs with
+        /// finite outputs.
+        #[test]
+        fn operator_files(text in prop_oneof![near_valid(), "\\PC{0,60}"]) {
+            let parsed: Result<OperatorParams, _> = serde_json::from_str(&text);
+            let Ok(p) = parsed else {
+                let e = parsed.unwrap_err().to_string();
+                prop_assert!(!e.contains('\n'), "{e}");
+                return Ok(());
+            };
+            match p.validate(0.02, 20.0) {
+                Err(e) => prop_assert!(!e.to_string().contains('\n')),
+                Ok(()) => {
+                    // Moderate parameters give finite forces (huge gains may overflow, and
+                    // must still not panic).
+                    let moderate = numbers(&serde_json::to_value(p).unwrap()).iter().all(|v| v.abs() < 1e6);
+                    let mut op = Operator::new(p, 0.02, 0.0, ChaCha8Rng::seed_from_u64(3));
+                    for _ in 0..50 {
+                        let v = op.step([0.01, 0.0, 0.02, 0.0, 0.0]);
+                        prop_assert!(v.is_finite() || !moderate, "{v} from {text}");
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,6 +1,6 @@
 //! A short version of the procedure on a few seeds: loose versions of the experiment's targets.
 
-use washout_sim::experiment::{monte_carlo, run_procedure, ExperimentConfig};
+use washout_sim::experiment::{monte_carlo, monte_carlo_streamed, run_procedure, ExperimentConfig};
 
 #[test]
 fn washout_removes_the_bias_the_conventional_controller_leaves() {
@@ -61,7 +61,15 @@ fn same_seed_same_outcome_whatever_the_order() {
         seed: 7,
         ..Default::default()
     };
-    let par = monte_carlo(&cfg, 3, &|| {});
+    // Streamed, keeping the traces of run 0 only: the same numbers, in run order.
+    let mut par = Vec::new();
+    monte_carlo_streamed(&cfg, 3, &|i| i == 0, &|| {}, &mut |r| par.push(r));
+    assert_eq!(par.iter().map(|r| r.index).collect::<Vec<_>>(), [0, 1, 2]);
+    assert!(par[0].phases.iter().all(|p| !p.result.trace.t.is_empty()));
+    assert!(par[1..]
+        .iter()
+        .flat_map(|r| &r.phases)
+        .all(|p| p.result.trace.t.is_empty()));
     let one = run_procedure(&cfg, 2);
     let (a, b) = (&par[2], &one);
     assert_eq!(a.phases.len(), b.phases.len());
