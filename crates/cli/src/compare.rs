@@ -33,10 +33,10 @@ pub struct CompareArgs {
     #[arg(long = "output", value_name = "NAME", required = true)]
     pub outputs: Vec<String>,
     /// Prediction horizons K in samples, comma-separated (1 = one-step prediction).
-    #[arg(long, value_name = "K", value_delimiter = ',', default_value = "1", value_parser = crate::identify::count)]
+    #[arg(long, value_name = "K", value_delimiter = ',', default_value = "1", value_parser = crate::numbers::count)]
     pub horizon: Vec<usize>,
     /// Lags of the residual tests.
-    #[arg(long, default_value_t = 25, value_parser = crate::identify::count)]
+    #[arg(long, default_value_t = 25, value_parser = crate::numbers::count)]
     pub lags: usize,
     /// Print the results as JSON (docs/formats.md) instead of text.
     #[arg(long)]
@@ -69,11 +69,7 @@ pub fn run(args: CompareArgs) -> Result<(), Failure> {
     // metadata, never opened).
     washout_ident::validate::check_lags(args.lags).map_err(fail::ident)?;
     check_horizons(&args.horizon)?;
-    for p in std::iter::once(&args.model).chain(&args.data) {
-        if std::fs::metadata(p).is_ok_and(|m| !m.is_file()) {
-            files::regular_input(p)?;
-        }
-    }
+    files::refuse_special_files(std::iter::once(&args.model).chain(&args.data))?;
     let inputs: Vec<&Path> = std::iter::once(args.model.as_path())
         .chain(args.data.iter().map(|p| p.as_path()))
         .collect();
@@ -98,17 +94,18 @@ pub fn run(args: CompareArgs) -> Result<(), Failure> {
         plot_samples: if args.plot.is_some() { PLOT_SAMPLES } else { 0 },
     };
     let report = compare_report(&model, &data.record, &args.inputs, &args.outputs, &opts)?;
+    // The plot is in place before anything is printed (a closed pipe cannot interrupt it).
+    if let Some(plot) = &args.plot {
+        plot_comparison(&staged.path(plot), &args.outputs, &report.comparison, dt)?;
+    }
+    staged.commit()?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report.json).unwrap_or_default());
     } else {
         print!("{}", report.text);
     }
-    if let Some(plot) = &args.plot {
-        plot_comparison(&staged.path(plot), &args.outputs, &report.comparison, dt)?;
-        staged.commit()?;
-        if !args.json {
-            println!("wrote {}", plot.display());
-        }
+    if let (Some(plot), false) = (&args.plot, args.json) {
+        println!("wrote {}", plot.display());
     }
     Ok(())
 }
@@ -116,13 +113,7 @@ pub fn run(args: CompareArgs) -> Result<(), Failure> {
 /// Prediction horizons: each at least 1 (the value parser) and at most
 /// `washout_ident::compare::MAX_HORIZON`.
 pub(crate) fn check_horizons(horizons: &[usize]) -> Result<(), Failure> {
-    use washout_ident::compare::MAX_HORIZON;
-    match horizons.iter().find(|&&h| h == 0 || h > MAX_HORIZON) {
-        Some(h) => Err(Failure::input(format!(
-            "--horizon {h}: prediction horizons must be between 1 and {MAX_HORIZON} samples"
-        ))),
-        None => Ok(()),
-    }
+    washout_ident::compare::check_horizons(horizons).map_err(|e| Failure::input(format!("--horizon: {e}")))
 }
 
 /// The model's input and output counts against the columns asked for.

@@ -4,7 +4,7 @@ use crate::fail::Failure;
 use crate::files;
 use clap::{Args, ValueEnum};
 use std::net::{IpAddr, SocketAddr};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use washout_console::{bootstrap_force_controller, ActuatorKind, ConsoleConfig, ControllerInfo, Driver, SessionConfig};
 
@@ -122,9 +122,22 @@ pub fn run(args: ConsoleArgs) -> Result<(), Failure> {
         controllers.push(Arc::new(c));
     }
     // Last of the checks: it creates the folder when it is missing.
-    let created = !args.sessions.exists();
-    washout_console::recorder::prepare_dir(&args.sessions)
-        .map_err(|e| Failure::input(format!("--sessions {}: {e}", args.sessions.display())))?;
+    // The folders it creates (the missing ancestors too) are removed again on a failed start.
+    let mut created = Vec::new();
+    let mut d = args.sessions.as_path();
+    while !d.as_os_str().is_empty() && std::fs::symlink_metadata(d).is_err() {
+        created.push(d.to_path_buf());
+        d = d.parent().unwrap_or(Path::new(""));
+    }
+    let remove_created = move || {
+        for d in &created {
+            let _ = std::fs::remove_dir(d);
+        }
+    };
+    if let Err(e) = washout_console::recorder::prepare_dir(&args.sessions) {
+        remove_created();
+        return Err(Failure::input(format!("--sessions {}: {e}", args.sessions.display())));
+    }
     let cfg = ConsoleConfig {
         sessions_dir: args.sessions.clone(),
         max_sessions: args.max_sessions,
@@ -146,10 +159,8 @@ pub fn run(args: ConsoleArgs) -> Result<(), Failure> {
         );
     })
     .map_err(|e| {
-        if created {
-            // Leave no empty folder behind a failed start.
-            let _ = std::fs::remove_dir(&args.sessions);
-        }
+        // Leave no empty folder behind a failed start.
+        remove_created();
         Failure::input(format!("cannot serve on {addr}: {e}"))
     })
 }

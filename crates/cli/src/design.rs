@@ -216,9 +216,6 @@ pub fn run(args: DesignArgs) -> Result<(), Failure> {
         return Err(in_file(&args.plant, washout_core::Error::Rejected(r)));
     }
     let warnings: Vec<String> = verdict.warnings.iter().map(|w| w.to_string()).collect();
-    for w in &warnings {
-        eprintln!("warning: {w}");
-    }
     let mut out = ModelFile::new(d.controller.clone());
     out.f = Some(d.f.clone());
     out.l = Some(d.l.clone());
@@ -229,6 +226,10 @@ pub fn run(args: DesignArgs) -> Result<(), Failure> {
         warnings,
     ));
     write_controller(staged, &args.output, &out)?;
+    // Printed once the file is in place (a closed pipe cannot interrupt the commit).
+    for w in out.margins.iter().flat_map(|m| &m.warnings) {
+        eprintln!("warning: {w}");
+    }
     print!("{}", report::design(&plant, &d));
     println!("wrote {}", args.output.display());
     Ok(())

@@ -245,22 +245,7 @@ fn run_json(r: &RunOutcome) -> Value {
 /// The operator file: a regular file, small, every key known, and parameters that describe an
 /// operator (checked with the rest of the configuration).
 fn read_operator(p: &std::path::Path) -> Result<washout_sim::operator::OperatorParams, Failure> {
-    use std::io::Read as _;
-    let (file, len) = files::open_regular(p)?;
-    let mut text = String::new();
-    if len > MAX_OPERATOR_BYTES
-        || file
-            .take(MAX_OPERATOR_BYTES + 1)
-            .read_to_string(&mut text)
-            .map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))? as u64
-            > MAX_OPERATOR_BYTES
-    {
-        return Err(Failure::input(format!(
-            "{} is larger than {} KiB; an operator file is a few hundred bytes",
-            p.display(),
-            MAX_OPERATOR_BYTES >> 10
-        )));
-    }
+    let text = files::read_capped(p, MAX_OPERATOR_BYTES, "an operator file")?;
     let bad = |e: serde_json::Error| Failure::input(format!("{}: {e}", p.display()));
     let value: Value = serde_json::from_str(&text).map_err(bad)?;
     if !value.is_object() {
@@ -276,7 +261,8 @@ fn read_operator(p: &std::path::Path) -> Result<washout_sim::operator::OperatorP
 /// traces only for the phases run 0 reached).
 fn plan_outputs(args: &ExperimentArgs, inputs: &[&std::path::Path]) -> Result<files::Outputs, Failure> {
     let out = &args.out;
-    match std::fs::symlink_metadata(out) {
+    // A symbolic link to a folder is a folder here; the files inside must be regular ones.
+    match std::fs::metadata(out) {
         Ok(m) if !m.is_dir() => {
             return Err(Failure::input(format!(
                 "--out {} exists and is not a folder",

@@ -14,101 +14,70 @@ use std::io::Read as _;
 use std::path::{Component, Path, PathBuf};
 use std::sync::Mutex;
 use washout_core::format::{ModelFile, MAX_FILE_BYTES};
-use washout_ident::csvio::CsvRecord;
+use washout_ident::csvio::{self, CsvRecord};
 
-/// Opens `path` for reading if it is a regular file (not a folder, FIFO, device or socket),
-/// with its length. On Unix the file is opened without blocking and checked through the open
-/// descriptor, so a FIFO never blocks the command and nothing can swap the file in between.
+/// Opens `path` for reading if it is a regular file (`washout_ident::csvio::open_regular`: a
+/// FIFO never blocks), with its length.
 pub fn open_regular(path: &Path) -> Result<(std::fs::File, u64), Failure> {
-    let cannot = |e: std::io::Error| Failure::input(format!("cannot read {}: {e}", path.display()));
-    // Refuse what is visibly not a file before opening it.
-    let meta = std::fs::metadata(path).map_err(cannot)?;
-    if !meta.is_file() {
-        return Err(not_regular(path, &meta));
-    }
-    let mut opts = std::fs::OpenOptions::new();
-    opts.read(true);
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::OpenOptionsExt;
-        opts.custom_flags(libc::O_NONBLOCK);
-    }
-    let file = opts.open(path).map_err(cannot)?;
-    let meta = file.metadata().map_err(cannot)?;
-    if !meta.is_file() {
-        return Err(not_regular(path, &meta));
-    }
-    Ok((file, meta.len()))
+    csvio::open_regular(path).map_err(|e| open_failure(path, e))
 }
 
-/// Checks, without opening it, that `path` is a regular file, and returns its length.
-pub fn regular_input(path: &Path) -> Result<u64, Failure> {
-    let meta = std::fs::metadata(path).map_err(|e| Failure::input(format!("cannot read {}: {e}", path.display())))?;
-    if !meta.is_file() {
-        return Err(not_regular(path, &meta));
-    }
-    Ok(meta.len())
-}
-
-fn not_regular(path: &Path, meta: &std::fs::Metadata) -> Failure {
-    Failure::input(format!(
-        "{} is not a regular file (a {})",
-        path.display(),
-        file_kind(&meta.file_type())
-    ))
-}
-
-fn file_kind(t: &std::fs::FileType) -> &'static str {
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::FileTypeExt;
-        if t.is_fifo() {
-            return "FIFO";
-        }
-        if t.is_char_device() || t.is_block_device() {
-            return "device";
-        }
-        if t.is_socket() {
-            return "socket";
+/// Refuses, without opening them, the `paths` that exist and are not regular files (a missing
+/// one is reported when it is read).
+pub fn refuse_special_files<'a>(paths: impl IntoIterator<Item = &'a PathBuf>) -> Result<(), Failure> {
+    for p in paths {
+        if std::fs::metadata(p).is_ok() {
+            csvio::check_regular(p).map_err(|e| open_failure(p, e))?;
         }
     }
-    if t.is_dir() {
-        "folder"
-    } else if t.is_symlink() {
-        "symbolic link"
+    Ok(())
+}
+
+fn open_failure(path: &Path, e: csvio::OpenError) -> Failure {
+    match e {
+        csvio::OpenError::Io(e) => Failure::input(format!("cannot read {}: {e}", path.display())),
+        e => Failure::input(format!("{} is {e}", path.display())),
+    }
+}
+
+/// Reads at most `limit` bytes of the regular file `path` as text, refusing a larger one
+/// (`what` names it in the message).
+pub fn read_capped(path: &Path, limit: u64, what: &str) -> Result<String, Failure> {
+    let shown = if limit >= 1 << 20 {
+        format!("{} MiB", limit >> 20)
     } else {
-        "special file"
-    }
-}
-
-/// Reads and validates a model JSON file: a regular file of at most
-/// [`MAX_FILE_BYTES`] (checked before reading, and while reading for a file that grows).
-pub fn read_model(path: &Path) -> Result<ModelFile, Failure> {
+        format!("{} KiB", limit >> 10)
+    };
     let too_big = || {
         Failure::input(format!(
-            "{} is larger than {} MiB; a model file is far smaller",
-            path.display(),
-            MAX_FILE_BYTES >> 20
+            "{} is larger than {shown}; {what} is far smaller",
+            path.display()
         ))
     };
     let (file, len) = open_regular(path)?;
-    if len > MAX_FILE_BYTES {
+    if len > limit {
         return Err(too_big());
     }
     let mut bytes = Vec::new();
-    file.take(MAX_FILE_BYTES + 1)
+    file.take(limit + 1)
         .read_to_end(&mut bytes)
         .map_err(|e| Failure::input(format!("cannot read {}: {e}", path.display())))?;
-    if bytes.len() as u64 > MAX_FILE_BYTES {
+    if bytes.len() as u64 > limit {
         return Err(too_big());
     }
-    let text = String::from_utf8(bytes).map_err(|e| {
+    String::from_utf8(bytes).map_err(|e| {
         Failure::input(format!(
             "{}: not UTF-8 text (byte {})",
             path.display(),
             e.utf8_error().valid_up_to()
         ))
-    })?;
+    })
+}
+
+/// Reads and validates a model JSON file: a regular file of at most [`MAX_FILE_BYTES`]
+/// (checked before reading, and while reading for a file that grows).
+pub fn read_model(path: &Path) -> Result<ModelFile, Failure> {
+    let text = read_capped(path, MAX_FILE_BYTES, "a model file")?;
     ModelFile::from_json(&text).map_err(|e| in_file(path, e))
 }
 
@@ -245,7 +214,7 @@ impl Outputs {
             Ok(meta) if !meta.file_type().is_file() => {
                 return Err(Failure::input(format!(
                     "{flag} {shown} exists and is a {}; only regular files are replaced",
-                    file_kind(&meta.file_type())
+                    csvio::file_kind(&meta.file_type())
                 )));
             }
             Ok(_) if !self.force => {
@@ -301,7 +270,14 @@ impl Outputs {
             let dir = parent(&p.id);
             let stage_dir = staged.prepare_dir(&dir)?;
             let name = p.path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-            staged.files.insert(p.path.clone(), (stage_dir.join(name), p.required));
+            staged.files.insert(
+                p.path.clone(),
+                Entry {
+                    stage: stage_dir.join(name),
+                    target: p.id.clone(),
+                    required: p.required,
+                },
+            );
         }
         Ok(staged)
     }
@@ -370,11 +346,20 @@ fn install_handler() {
     }
 }
 
+/// One staged output.
+struct Entry {
+    /// Where it is written first.
+    stage: PathBuf,
+    /// The resolved path it is renamed to ([`identity`] of the path given).
+    target: PathBuf,
+    required: bool,
+}
+
 /// Planned outputs with their staging paths ([`Outputs::stage`]); dropped without
 /// [`commit`](Staged::commit), it removes everything it created.
 pub struct Staged {
-    /// Final path → staging path, and whether the output is required.
-    files: BTreeMap<PathBuf, (PathBuf, bool)>,
+    /// The output as given → its staging.
+    files: BTreeMap<PathBuf, Entry>,
     committed: bool,
     key: u64,
 }
@@ -411,7 +396,7 @@ impl Staged {
     /// name (so the same extension) in the staging folder.
     pub fn path(&self, path: &Path) -> PathBuf {
         match self.files.get(path) {
-            Some((stage, _)) => stage.clone(),
+            Some(e) => e.stage.clone(),
             // A programming error, not an input: every caller plans its outputs first.
             None => panic!("{} was not planned", path.display()),
         }
@@ -423,35 +408,66 @@ impl Staged {
             .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))
     }
 
-    /// Moves every staged output into place (renames in the same folder), then removes the
-    /// staging folders. Every output must have been written.
+    /// Moves every staged output into place (renames within each folder) and removes the
+    /// outputs that were planned as optional, not produced this time and left from an earlier
+    /// run (only `--force` lets those exist); then removes the staging folders. Every required
+    /// output must have been written. Files about to be replaced are first hard-linked into
+    /// the staging folder, so that a rename failing part-way puts every old file back.
     pub fn commit(mut self) -> Result<Vec<PathBuf>, Failure> {
-        if let Some((p, _)) = self.files.iter().find(|(_, (s, required))| *required && !s.is_file()) {
+        if let Some((p, _)) = self.files.iter().find(|(_, e)| e.required && !e.stage.is_file()) {
             return Err(Failure {
                 message: format!("{} was not produced", p.display()),
                 code: 1,
             });
         }
-        let mut reg = CLEANUP.lock().unwrap_or_else(|e| e.into_inner());
-        let mut done = Vec::new();
-        for (path, (stage, _)) in &self.files {
-            if !stage.is_file() {
+        let reg = CLEANUP.lock().unwrap_or_else(|e| e.into_inner());
+        let entries: Vec<(&PathBuf, &Entry)> = self.files.iter().collect();
+        let backups: Vec<Option<PathBuf>> = entries
+            .iter()
+            .enumerate()
+            .map(|(i, (_, e))| {
+                std::fs::symlink_metadata(&e.target).ok()?;
+                let backup = e.stage.with_file_name(format!(".old-{i}"));
+                std::fs::hard_link(&e.target, &backup).ok().map(|_| backup)
+            })
+            .collect();
+        let mut placed: Vec<usize> = Vec::new();
+        for (i, (path, e)) in entries.iter().enumerate() {
+            let result = if e.stage.is_file() {
+                std::fs::rename(&e.stage, &e.target)
+            } else if backups[i].is_some() {
+                std::fs::remove_file(&e.target)
+            } else {
                 continue;
-            }
-            let fresh = std::fs::symlink_metadata(path).is_err();
-            if let Err(e) = std::fs::rename(stage, path) {
-                // Undo what can be undone: the outputs that did not exist before.
-                for (p, was_fresh) in &done {
-                    if *was_fresh {
-                        let _ = std::fs::remove_file(p);
+            };
+            if let Err(err) = result {
+                // Put the old files back (or remove the new ones that replaced nothing).
+                for &j in placed.iter().rev() {
+                    let target = &entries[j].1.target;
+                    match &backups[j] {
+                        Some(b) => {
+                            let _ = std::fs::rename(b, target);
+                        }
+                        None => {
+                            let _ = std::fs::remove_file(target);
+                        }
                     }
                 }
                 drop(reg);
-                return Err(Failure::input(format!("cannot write {}: {e}", path.display())));
+                return Err(Failure::input(format!("cannot write {}: {err}", path.display())));
             }
-            done.push((path.clone(), fresh));
+            placed.push(i);
         }
-        // The outputs are in place: forget the created folders, remove the staging ones.
+        let written: Vec<PathBuf> = entries
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| placed.contains(i))
+            .filter(|(_, (_, e))| e.target.is_file())
+            .map(|(_, (p, _))| (*p).clone())
+            .collect();
+        // The outputs are in place: forget the created folders, remove the staging ones (under
+        // the lock, so that a signal now finds nothing half removed).
+        let mut reg = reg;
         let mine: Vec<PathBuf> = reg
             .iter()
             .filter(|(k, p)| {
@@ -461,11 +477,10 @@ impl Staged {
             })
             .map(|(_, p)| p.clone())
             .collect();
-        reg.retain(|(k, _)| *k != self.key);
-        drop(reg);
         remove_all(&mine);
+        reg.retain(|(k, _)| *k != self.key);
         self.committed = true;
-        Ok(done.into_iter().map(|(p, _)| p).collect())
+        Ok(written)
     }
 }
 

@@ -12,6 +12,7 @@
 
 use crate::fail::{ident, Failure};
 use crate::files;
+use crate::numbers;
 use crate::report::yes;
 use clap::{Args, ValueEnum};
 use std::fmt::Write as _;
@@ -63,14 +64,14 @@ pub struct IdentifyArgs {
     #[arg(long = "output", value_name = "NAME", required = true)]
     pub outputs: Vec<String>,
     /// Model order; without it the order is chosen from the canonical correlations.
-    #[arg(long, value_parser = count)]
+    #[arg(long, value_parser = numbers::count)]
     pub order: Option<usize>,
     /// Past horizon (also the ARX order); default: chosen so that rho(A - KC)^past < 0.02,
     /// within what the data size allows.
-    #[arg(long, value_parser = count)]
+    #[arg(long, value_parser = numbers::count)]
     pub past: Option<usize>,
     /// Future horizon; default from the data size.
-    #[arg(long, value_parser = count)]
+    #[arg(long, value_parser = numbers::count)]
     pub future: Option<usize>,
     #[arg(long, value_enum, default_value_t = MethodArg::Ssarx)]
     pub method: MethodArg,
@@ -96,16 +97,16 @@ pub struct IdentifyArgs {
     pub refine: RefineArg,
     /// Fraction of a single record held out to choose the order and the feedthrough (with
     /// several files the last file is held out).
-    #[arg(long, default_value_t = 1.0 / 3.0, value_parser = open_fraction)]
+    #[arg(long, default_value_t = 1.0 / 3.0, value_parser = numbers::open_fraction)]
     pub holdout: f64,
     /// Ridge regularization of the least squares, relative to the mean regressor variance.
     #[arg(long, default_value_t = 0.0, value_parser = crate::numbers::non_negative)]
     pub ridge: f64,
     /// Largest order the automatic choice considers.
-    #[arg(long, default_value_t = 10, value_parser = count)]
+    #[arg(long, default_value_t = 10, value_parser = numbers::count)]
     pub max_order: usize,
     /// Lags of the residual tests.
-    #[arg(long, default_value_t = 25, value_parser = count)]
+    #[arg(long, default_value_t = 25, value_parser = numbers::count)]
     pub lags: usize,
     /// Output model file (JSON).
     #[arg(short = 'o', long = "output-file", visible_alias = "out")]
@@ -121,7 +122,7 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "FILE")]
     pub validate: Vec<PathBuf>,
     /// Prediction horizons of the --validate report (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "1", value_parser = count)]
+    #[arg(long, value_delimiter = ',', default_value = "1", value_parser = numbers::count)]
     pub horizon: Vec<usize>,
     /// Replace existing output files.
     #[arg(long)]
@@ -142,26 +143,6 @@ fn read_record(paths: &[PathBuf], args: &IdentifyArgs) -> Result<(CsvRecord, f64
     let data = files::read_experiments(paths, &args.inputs, &args.outputs, args.dt)?;
     let dt = args.dt.or(data.dt_from_t.map(|(dt, _)| dt)).unwrap_or(1.0);
     Ok((data.record, dt))
-}
-
-/// A count, horizon or order: a whole number >= 1 (clap value parser; 0, negative numbers and
-/// anything else are refused with one line naming the flag).
-pub(crate) fn count(s: &str) -> Result<usize, String> {
-    match s.trim().parse::<usize>() {
-        Ok(0) => Err("must be at least 1, got 0".into()),
-        Ok(n) => Ok(n),
-        Err(_) => Err(format!("must be a whole number >= 1, got `{s}`")),
-    }
-}
-
-/// A fraction strictly between 0 and 1 (clap value parser; NaN and infinities refused).
-fn open_fraction(s: &str) -> Result<f64, String> {
-    let v = crate::numbers::finite(s)?;
-    if v > 0.0 && v < 1.0 {
-        Ok(v)
-    } else {
-        Err(format!("must be between 0 and 1 (exclusive), got {s}"))
-    }
 }
 
 /// The estimation options the flags ask for.
@@ -206,13 +187,7 @@ fn check_before_reading(args: &IdentifyArgs, opts: &EstimateOptions) -> Result<(
     washout_ident::validate::check_lags(args.lags).map_err(ident)?;
     crate::compare::check_horizons(&args.horizon)?;
     washout_ident::csvio::check_selection(&args.inputs, &args.outputs).map_err(ident)?;
-    // A path that exists and is not a regular file (a missing one is reported when read).
-    for p in args.data.iter().chain(&args.validate) {
-        if std::fs::metadata(p).is_ok_and(|m| !m.is_file()) {
-            files::regular_input(p)?;
-        }
-    }
-    Ok(())
+    files::refuse_special_files(args.data.iter().chain(&args.validate))
 }
 
 pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
@@ -241,9 +216,6 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
     out.k = Some(k.clone());
     // Data near 1e160 have an innovation covariance near 1e320, beyond doubles: left out.
     out.noise_cov = est.representable_noise_cov().cloned();
-    if out.noise_cov.is_none() {
-        eprintln!("warning: {NOISE_OUT_OF_RANGE}; the model file has no noise_cov");
-    }
     let mut text = report(&args, &est, &v, dt);
     if !args.validate.is_empty() {
         let (vrec, _) = read_record(&args.validate, &args)?;
@@ -270,6 +242,10 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
         code: 1,
     })?;
     staged.commit()?;
+    // Printed once the files are in place (a closed pipe cannot interrupt the commit).
+    if out.noise_cov.is_none() {
+        eprintln!("warning: {NOISE_OUT_OF_RANGE}; the model file has no noise_cov");
+    }
     print!("{text}");
     println!(
         "wrote {}, {}, {}",

@@ -51,6 +51,26 @@ pub fn fraction(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A count, horizon or order: a whole number >= 1 (clap value parser; 0, negative numbers and
+/// anything else are refused with one line naming the flag).
+pub fn count(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(0) => Err("must be at least 1, got 0".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("must be a whole number >= 1, got `{s}`")),
+    }
+}
+
+/// A fraction strictly between 0 and 1 (clap value parser; NaN and infinities refused).
+pub fn open_fraction(s: &str) -> Result<f64, String> {
+    let v = finite(s)?;
+    if v > 0.0 && v < 1.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be between 0 and 1 (exclusive), got {s}"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -375,7 +375,10 @@ fn settings_out_of_range_are_refused_before_any_work() {
         (&["--ridge=-1"], "--ridge"),
         (&["--ridge", "inf"], "--ridge"),
         (&["--validate", d, "--horizon", "0"], "--horizon"),
-        (&["--validate", d, "--horizon", "1000000000"], "--horizon 1000000000"),
+        (
+            &["--validate", d, "--horizon", "1000000000"],
+            "--horizon: the prediction horizon is 1000000000",
+        ),
     ];
     for (extra, needle) in cases {
         let mut args: Vec<&str> = base.to_vec();

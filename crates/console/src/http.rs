@@ -50,7 +50,11 @@ pub async fn serve(
     let (stopping, stopped) = watch::channel(false);
     let (router, app) = server::router(cfg, stopped.clone());
     let access = Arc::new(Access::new(bound, &app.config().allowed_origins));
-    let max = app.config().max_connections.max(1);
+    // Clamped to what a semaphore holds and `acquire_many` takes (a setting, never a panic).
+    let max = app
+        .config()
+        .max_connections
+        .clamp(1, Semaphore::MAX_PERMITS.min(u32::MAX as usize));
     let slots = Arc::new(Semaphore::new(max));
     tokio::pin!(stop);
     loop {

@@ -176,9 +176,8 @@ fn format_error(e: serde_json::Error) -> Error {
     Error::Format(text)
 }
 
-/// Rows of a matrix, refused while reading once there are more than [`MAX_STATES`] rows or
-/// columns (so a huge file is refused before it is held in memory).
-#[derive(Default)]
+/// Rows of a matrix, read by [`RowsVisitor`]: refused while reading once it is larger than any
+/// model within the limits (so a huge file is refused before it is held in memory).
 struct Rows(Vec<Vec<f64>>);
 
 impl std::ops::Deref for Rows {
@@ -201,43 +200,20 @@ const MAX_DIM: usize = if MAX_STATES > MAX_CHANNELS {
     MAX_CHANNELS
 };
 
-struct Bounded<T>(std::marker::PhantomData<T>);
+/// Reads the rows of the matrix `name`, refusing it once it has more than [`MAX_DIM`] rows
+/// or a row more than [`MAX_DIM`] entries.
+struct RowsVisitor(&'static str);
 
-impl<'de> serde::de::Visitor<'de> for Bounded<f64> {
-    type Value = Vec<f64>;
-    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        write!(f, "a row of numbers")
-    }
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Vec<f64>, A::Error> {
-        let mut row = Vec::new();
-        while let Some(v) = seq.next_element::<f64>()? {
-            if row.len() == MAX_DIM {
-                return Err(serde::de::Error::custom(too_large()));
-            }
-            row.push(v);
-        }
-        Ok(row)
-    }
-}
-
-struct Row(Vec<f64>);
-
-impl<'de> Deserialize<'de> for Row {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        d.deserialize_seq(Bounded::<f64>(std::marker::PhantomData)).map(Row)
-    }
-}
-
-impl<'de> serde::de::Visitor<'de> for Bounded<Row> {
+impl<'de> serde::de::Visitor<'de> for RowsVisitor {
     type Value = Vec<Vec<f64>>;
     fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        write!(f, "a matrix as an array of rows")
+        write!(f, "the matrix `{}` as an array of rows", self.0)
     }
     fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Self::Value, A::Error> {
         let mut rows = Vec::new();
-        while let Some(Row(r)) = seq.next_element::<Row>()? {
+        while let Some(r) = seq.next_element_seed(RowVisitor(self.0))? {
             if rows.len() == MAX_DIM {
-                return Err(serde::de::Error::custom(too_large()));
+                return Err(serde::de::Error::custom(too_large(self.0, "rows")));
             }
             rows.push(r);
         }
@@ -245,35 +221,100 @@ impl<'de> serde::de::Visitor<'de> for Bounded<Row> {
     }
 }
 
-impl<'de> Deserialize<'de> for Rows {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
-        d.deserialize_seq(Bounded::<Row>(std::marker::PhantomData)).map(Rows)
+/// One row of the matrix `name` (a [`serde::de::DeserializeSeed`] so that it knows the name).
+struct RowVisitor(&'static str);
+
+impl<'de> serde::de::DeserializeSeed<'de> for RowVisitor {
+    type Value = Vec<f64>;
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<Vec<f64>, D::Error> {
+        d.deserialize_seq(self)
     }
 }
 
-fn too_large() -> String {
+impl<'de> serde::de::Visitor<'de> for RowVisitor {
+    type Value = Vec<f64>;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "a row of numbers of `{}`", self.0)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<Vec<f64>, A::Error> {
+        let mut row = Vec::new();
+        while let Some(v) = seq.next_element::<f64>()? {
+            if row.len() == MAX_DIM {
+                return Err(serde::de::Error::custom(too_large(self.0, "columns")));
+            }
+            row.push(v);
+        }
+        Ok(row)
+    }
+}
+
+/// `Some(rows)` of the optional matrix `name`, `None` for `null`.
+struct OptionalRows(&'static str);
+
+impl<'de> serde::de::Visitor<'de> for OptionalRows {
+    type Value = Option<Rows>;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "the matrix `{}` or null", self.0)
+    }
+    fn visit_none<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_unit<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+    fn visit_some<D: serde::Deserializer<'de>>(self, d: D) -> std::result::Result<Self::Value, D::Error> {
+        d.deserialize_seq(RowsVisitor(self.0)).map(|r| Some(Rows(r)))
+    }
+}
+
+/// The bounded readers of each matrix field (`deserialize_with` takes a function per field).
+macro_rules! bounded_fields {
+    (required: $($required:ident = $rname:literal),*; optional: $($optional:ident = $oname:literal),*) => {
+        $(
+            fn $required<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Rows, D::Error> {
+                d.deserialize_seq(RowsVisitor($rname)).map(Rows)
+            }
+        )*
+        $(
+            fn $optional<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Option<Rows>, D::Error> {
+                d.deserialize_option(OptionalRows($oname))
+            }
+        )*
+    };
+}
+
+bounded_fields! {
+    required: rows_a = "a", rows_b = "b", rows_c = "c", rows_d = "d";
+    optional: opt_k = "k", opt_noise_cov = "noise_cov", opt_f = "f", opt_l = "l"
+}
+
+fn too_large(name: &str, what: &str) -> String {
     format!(
-        "a matrix with more than {MAX_DIM} rows or columns: at most {MAX_STATES} states and \
-         {MAX_CHANNELS} inputs and outputs are accepted"
+        "`{name}` has more than {MAX_DIM} {what}: at most {MAX_STATES} states and {MAX_CHANNELS} \
+         inputs and outputs are accepted"
     )
 }
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Raw {
+    #[serde(deserialize_with = "rows_a")]
     a: Rows,
+    #[serde(deserialize_with = "rows_b")]
     b: Rows,
+    #[serde(deserialize_with = "rows_c")]
     c: Rows,
+    #[serde(deserialize_with = "rows_d")]
     d: Rows,
     #[serde(default)]
     dt: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "opt_k")]
     k: Option<Rows>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "opt_noise_cov")]
     noise_cov: Option<Rows>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "opt_f")]
     f: Option<Rows>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "opt_l")]
     l: Option<Rows>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     kind: Option<String>,

@@ -120,6 +120,26 @@ pub struct Comparison {
 /// sample advances all of them.
 pub const MAX_HORIZON: usize = 100_000;
 
+/// Checks prediction horizons before any work: each between 1 and [`MAX_HORIZON`], at least
+/// one.
+pub fn check_horizons(horizons: &[usize]) -> Result<()> {
+    if horizons.is_empty() {
+        return Err(IdentError::Settings("no prediction horizon given".into()));
+    }
+    if horizons.contains(&0) {
+        return Err(IdentError::Settings("prediction horizons must be at least 1".into()));
+    }
+    if let Some(&h) = horizons.iter().find(|&&h| h > MAX_HORIZON) {
+        return Err(IdentError::TooLarge {
+            what: "the prediction horizon".into(),
+            value: h.to_string(),
+            limit: MAX_HORIZON,
+            why: "each sample advances that many open-loop runs".into(),
+        });
+    }
+    Ok(())
+}
+
 /// Compares `model` (discrete time) with innovation gain `k` (n×m; `None`: K = 0) to `data`,
 /// as defined in the module documentation: two passes over `data`. The lags, horizons and
 /// sample count are checked before anything is allocated; the record is scaled by powers of
@@ -139,14 +159,7 @@ pub fn compare(
         )));
     }
     crate::validate::check_lags(opts.lags)?;
-    if let Some(&h) = opts.horizons.iter().find(|&&h| h > MAX_HORIZON) {
-        return Err(IdentError::TooLarge {
-            what: "the prediction horizon".into(),
-            value: h.to_string(),
-            limit: MAX_HORIZON,
-            why: "each sample advances that many open-loop runs".into(),
-        });
-    }
+    check_horizons(&opts.horizons)?;
     let samples: usize = data.lengths()?.iter().sum();
     if samples <= opts.lags + 1 {
         return Err(IdentError::TooShort {
@@ -205,9 +218,6 @@ fn compare_as_is(
     };
     let mut horizons: Vec<usize> = Vec::new();
     for &h in &opts.horizons {
-        if h == 0 {
-            return Err(IdentError::Settings("prediction horizons must be at least 1".into()));
-        }
         if !horizons.contains(&h) {
             horizons.push(h);
         }

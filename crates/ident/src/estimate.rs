@@ -188,11 +188,7 @@ impl Estimate {
             None if self.scaling.is_identity() => validate_record(model, k, means.clone(), data, lags, tail)?,
             None => validate_record(model, k, means.clone(), &self.scaling.record(data)?, lags, tail)?,
         };
-        for s in &mut v.tail {
-            s.1 = self.scaling.outputs_from_scaled(&s.1);
-            s.2 = self.scaling.outputs_from_scaled(&s.2);
-            s.3 = self.scaling.outputs_from_scaled(&s.3);
-        }
+        self.scaling.tail_from_scaled(&mut v.tail);
         Ok(v)
     }
 

@@ -151,6 +151,15 @@ impl Scaling {
         y.iter().zip(self.gy()).map(|(v, g)| v / g).collect()
     }
 
+    /// The plot tail of a validation in the data's units (its y, prediction and simulation).
+    pub fn tail_from_scaled(&self, tail: &mut [crate::validate::TailSample]) {
+        for s in tail {
+            s.1 = self.outputs_from_scaled(&s.1);
+            s.2 = self.outputs_from_scaled(&s.2);
+            s.3 = self.outputs_from_scaled(&s.3);
+        }
+    }
+
     /// An output covariance (m×m) in the data's units, G_y⁻¹ Σ G_y⁻¹. Entries beyond the range
     /// of doubles become ±∞ or 0 (see [`representable`]).
     pub fn covariance_from_scaled(&self, cov: &DMatrix<f64>) -> DMatrix<f64> {

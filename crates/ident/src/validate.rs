@@ -766,11 +766,7 @@ pub fn validate_record(
         lags,
         tail_len,
     )?;
-    for s in &mut v.tail {
-        s.1 = scaling.outputs_from_scaled(&s.1);
-        s.2 = scaling.outputs_from_scaled(&s.2);
-        s.3 = scaling.outputs_from_scaled(&s.3);
-    }
+    scaling.tail_from_scaled(&mut v.tail);
     Ok(v)
 }
 

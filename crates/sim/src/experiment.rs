@@ -331,6 +331,11 @@ pub fn monte_carlo(cfg: &ExperimentConfig, runs: usize, progress: &(dyn Fn() + S
     out
 }
 
+/// The runs [`monte_carlo_streamed`] computes at once: four per thread of rayon's pool.
+pub fn batch_size() -> usize {
+    4 * rayon::current_num_threads().max(1)
+}
+
 /// [`monte_carlo`] in batches of a few runs per thread, handing each outcome to `sink` in run
 /// order as soon as its batch is done: memory does not grow with `runs`. Runs for which
 /// `keep_traces(index)` is false lose their traces (1.5 MB per run) before they reach `sink`.
@@ -342,7 +347,7 @@ pub fn monte_carlo_streamed(
     sink: &mut dyn FnMut(RunOutcome),
 ) {
     use rayon::prelude::*;
-    let batch = 4 * rayon::current_num_threads().max(1);
+    let batch = batch_size();
     let mut start = 0;
     while start < runs {
         let end = runs.min(start + batch);

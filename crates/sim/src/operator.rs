@@ -85,7 +85,7 @@ impl OperatorParams {
     /// Checks that these parameters describe an operator sampled at `h` in runs of
     /// `shortest_run` seconds: every value finite; the delay, muscle lag, noise levels,
     /// remnant corner, tremor amplitude and jitter ≥ 0; trim error in [0, 1); the tremor band
-    /// ordered, ≥ 0 and below the Nyquist frequency 1/(2h); the delay shorter than the run.
+    /// ordered, ≥ 0 and at most the Nyquist frequency 1/(2h); the delay shorter than the run.
     pub fn validate(&self, h: f64, shortest_run: f64) -> Result<(), OperatorError> {
         let bad = |name: &'static str, value: f64, rule: String| Err(OperatorError { name, value, rule });
         let all = [
@@ -142,7 +142,7 @@ impl OperatorParams {
             return bad(
                 "tremor_band",
                 hi,
-                format!("must stay below the Nyquist frequency {} Hz", 0.5 / h),
+                format!("must be at most the Nyquist frequency {} Hz", 0.5 / h),
             );
         }
         if self.delay >= shortest_run {

@@ -1,6 +1,6 @@
 //! A short version of the procedure on a few seeds: loose versions of the experiment's targets.
 
-use washout_sim::experiment::{monte_carlo, monte_carlo_streamed, run_procedure, ExperimentConfig};
+use washout_sim::experiment::{batch_size, monte_carlo, monte_carlo_streamed, run_procedure, ExperimentConfig};
 
 #[test]
 fn washout_removes_the_bias_the_conventional_controller_leaves() {
@@ -75,6 +75,37 @@ fn same_seed_same_outcome_whatever_the_order() {
     assert_eq!(a.phases.len(), b.phases.len());
     for (p, q) in a.phases.iter().zip(&b.phases) {
         // Debug text, so that a NaN (no damping estimate) compares equal to itself.
+        assert_eq!(
+            format!("{:?}", p.metrics),
+            format!("{:?}", q.metrics),
+            "phase {}",
+            p.name
+        );
+    }
+}
+
+#[test]
+fn streamed_runs_cross_batches_in_order_with_the_numbers_of_single_runs() {
+    // Short runs: the procedure's steps may fail into notes; only order and identity matter.
+    let cfg = ExperimentConfig {
+        seed: 11,
+        duration: 3.0,
+        ident_duration: 3.0,
+        ..Default::default()
+    };
+    let n = batch_size() + 2;
+    let mut got = Vec::new();
+    monte_carlo_streamed(&cfg, n, &|i| i == 0, &|| {}, &mut |r| got.push(r));
+    assert_eq!(
+        got.iter().map(|r| r.index).collect::<Vec<_>>(),
+        (0..n).collect::<Vec<_>>()
+    );
+    // The last run, in the second batch, is the run computed alone.
+    let alone = run_procedure(&cfg, n - 1);
+    let last = &got[n - 1];
+    assert_eq!(last.phases.len(), alone.phases.len());
+    assert_eq!(last.notes, alone.notes);
+    for (p, q) in last.phases.iter().zip(&alone.phases) {
         assert_eq!(
             format!("{:?}", p.metrics),
             format!("{:?}", q.metrics),

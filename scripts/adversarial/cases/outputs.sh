@@ -43,3 +43,16 @@ write_phase() { # SIG: waits for a staged file, then signals
 check "experiment: SIGINT in the write phase" write_phase INT
 check "experiment: SIGTERM in the write phase" write_phase TERM
 check "experiment: SIGHUP in the write phase" write_phase HUP
+# A reader that closes the pipe early cannot stop a command between its staging and its commit.
+closed_pipe() {
+  "$WASHOUT" identify base.csv --input u --output y --order 2 -o m.json > /dev/null 2>&1 || { echo "identify failed"; return 1; }
+  "$WASHOUT" compare m.json base.csv --input u --output y --plot p.svg --horizon 1,5,10 2>/dev/null | true
+  [ -s p.svg ] || { echo "no plot"; return 1; }
+  ! compgen -G ".washout-staging-*" > /dev/null || { echo "a staging folder was left"; return 1; }
+}
+check "compare --plot into a pipe closed at once" closed_pipe
+# Paths that are unusual but fine.
+dotdot() { "$WASHOUT" design pendulum.json --state-poles=0.9,0.85 --observer-poles=0.8,0.75 -o new/../x.json > /dev/null 2>&1 && [ -s x.json ] && [ ! -e new ]; }
+check "design: -o through a missing folder and .." dotdot
+linked_out() { mkdir real && ln -s real o && limited "$WASHOUT" experiment --runs 1 --out o && [ -s real/metrics.json ] && [ -L o ]; }
+check "experiment: --out is a symbolic link to an empty folder" linked_out

@@ -241,7 +241,7 @@ fn compare_refuses_bad_numbers_and_files_at_once() {
         (args(&model, &files, &flags, &["--horizon", "0"]), "--horizon"),
         (
             args(&model, &files, &flags, &["--horizon", "1,1000000000"]),
-            "--horizon 1000000000",
+            "--horizon: the prediction horizon is 1000000000",
         ),
         (args(&model, &files, &flags, &["--horizon", "-3"]), "-3"),
         (args(&model, &files, &flags, &["--dt", "0"]), "--dt"),

@@ -45,43 +45,73 @@ use std::path::Path;
 /// file without line ends cannot exhaust memory.
 pub const MAX_LINE_BYTES: usize = 1 << 20;
 
-/// Opens `path` for reading after checking, from its metadata (before opening, so that a FIFO
-/// cannot block), that it is a regular file.
-pub(crate) fn open_regular(path: &Path) -> Result<std::fs::File> {
-    let meta = std::fs::metadata(path).map_err(|e| IdentError::Csv(format!("{}: cannot open: {e}", path.display())))?;
-    if !meta.is_file() {
-        let kind = file_kind(&meta);
-        return Err(IdentError::Csv(format!(
-            "{}: not a regular file ({kind}); give a CSV file",
-            path.display()
-        )));
-    }
-    std::fs::File::open(path).map_err(|e| IdentError::Csv(format!("{}: cannot open: {e}", path.display())))
+/// Why a path cannot be read as a data (or model) file.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("cannot read it: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("not a regular file (a {0})")]
+    NotRegular(&'static str),
 }
 
-/// What a path that is not a regular file is, in words.
-fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+/// Checks from its metadata, without opening it, that `path` is a regular file; its length.
+pub fn check_regular(path: &Path) -> std::result::Result<u64, OpenError> {
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(OpenError::NotRegular(file_kind(&meta.file_type())));
+    }
+    Ok(meta.len())
+}
+
+/// Opens `path` for reading if it is a regular file, with its length: refused from its
+/// metadata first, then (on Unix) opened without blocking and checked again through the open
+/// descriptor, so that a FIFO never blocks and nothing can be swapped in between.
+pub fn open_regular(path: &Path) -> std::result::Result<(std::fs::File, u64), OpenError> {
+    check_regular(path)?;
+    let mut opts = std::fs::OpenOptions::new();
+    opts.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        opts.custom_flags(libc::O_NONBLOCK);
+    }
+    let file = opts.open(path)?;
+    let meta = file.metadata()?;
+    if !meta.is_file() {
+        return Err(OpenError::NotRegular(file_kind(&meta.file_type())));
+    }
+    Ok((file, meta.len()))
+}
+
+/// [`open_regular`] with the error of the readers.
+pub(crate) fn open_data(path: &Path) -> Result<std::fs::File> {
+    open_regular(path).map(|(f, _)| f).map_err(|e| match e {
+        OpenError::Io(e) => IdentError::Csv(format!("{}: cannot open: {e}", path.display())),
+        e => IdentError::Csv(format!("{}: {e}; give a CSV file", path.display())),
+    })
+}
+
+/// What a file that is not a regular one is, in words.
+pub fn file_kind(t: &std::fs::FileType) -> &'static str {
     #[cfg(unix)]
     {
         use std::os::unix::fs::FileTypeExt;
-        let t = meta.file_type();
         if t.is_fifo() {
-            return "a FIFO";
+            return "FIFO";
         }
-        if t.is_char_device() {
-            return "a character device";
-        }
-        if t.is_block_device() {
-            return "a block device";
+        if t.is_char_device() || t.is_block_device() {
+            return "device";
         }
         if t.is_socket() {
-            return "a socket";
+            return "socket";
         }
     }
-    if meta.is_dir() {
-        "a directory"
+    if t.is_dir() {
+        "folder"
+    } else if t.is_symlink() {
+        "symbolic link"
     } else {
-        "not a file"
+        "special file"
     }
 }
 

@@ -21,7 +21,7 @@
 
 use super::chunk::{self, Fault, Layout, Parsed};
 use super::MAX_LINE_BYTES;
-use super::{cell_error, check_selection, long_line_error, open_regular, time_error, uniform_step, Columns};
+use super::{cell_error, check_selection, long_line_error, open_data, time_error, uniform_step, Columns};
 use crate::error::{IdentError, Result};
 use crate::record::{Event, Record};
 use std::collections::BTreeMap;
@@ -358,7 +358,7 @@ fn read_file(
     chunk_bytes: usize,
     store: &mut Store,
 ) -> Result<FileRead> {
-    let mut file = open_regular(path)?;
+    let mut file = open_data(path)?;
     // The header: the bytes up to the first newline.
     let mut carry = Vec::new();
     let header_end = loop {

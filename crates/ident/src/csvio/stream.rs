@@ -2,7 +2,7 @@
 //! reference implementation of the format; [`super::CsvRecord`] is the fast one).
 
 use super::MAX_LINE_BYTES;
-use super::{cell_error, cell_text, check_selection, long_line_error, open_regular, time_error, uniform_step, Columns};
+use super::{cell_error, cell_text, check_selection, long_line_error, open_data, time_error, uniform_step, Columns};
 use crate::data::IoData;
 use crate::error::{IdentError, Result};
 use nalgebra::DMatrix;
@@ -31,7 +31,7 @@ impl CsvStream {
     /// Opens `path` and finds the named input and output columns in its header.
     pub fn open(path: &Path, inputs: &[String], outputs: &[String]) -> Result<Self> {
         check_selection(inputs, outputs)?;
-        let file = open_regular(path)?;
+        let file = open_data(path)?;
         let mut reader = std::io::BufReader::with_capacity(1 << 20, file);
         let mut first = Vec::new();
         read_line(&mut reader, &mut first)
