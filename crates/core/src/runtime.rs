@@ -32,6 +32,8 @@ pub struct StepStatus {
 /// An allocation-free real-time implementation of a discrete-time controller.
 #[derive(Debug, Clone)]
 pub struct ControllerRuntime {
+    /// Sampling time of the controller (s).
+    dt: f64,
     n: usize,
     m: usize,
     r: usize,
@@ -103,6 +105,7 @@ impl ControllerRuntime {
         };
         let fade_step = if fade_s == 0.0 { 1.0 } else { (dt / fade_s).min(1.0) };
         Ok(ControllerRuntime {
+            dt,
             n,
             m,
             r,
@@ -142,6 +145,20 @@ impl ControllerRuntime {
     /// Is support requested on?
     pub fn support(&self) -> bool {
         self.support_on
+    }
+
+    /// Sets the fade time (s) of the next fades in and out (0 switches at once); a fade under
+    /// way continues at the new rate.
+    pub fn set_fade(&mut self, fade_s: f64) -> Result<()> {
+        if !(fade_s >= 0.0 && fade_s.is_finite()) {
+            return Err(Error::Invalid(format!("fade time must be >= 0 s, got {fade_s}")));
+        }
+        self.fade_step = if fade_s == 0.0 {
+            1.0
+        } else {
+            (self.dt / fade_s).min(1.0)
+        };
+        Ok(())
     }
 
     /// Switches support on (fade in from a bumpless start) or off (fade out, then idle).
