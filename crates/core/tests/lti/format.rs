@@ -98,3 +98,24 @@ fn unknown_keys_name_the_key_meant() {
         .to_string();
     assert!(e.contains("known keys: a, b, c, d, dt"), "{e}");
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, rng_seed: proptest::test_runner::RngSeed::Fixed(5), ..ProptestConfig::default() })]
+
+    /// Every finite double written to a model file reads back as the same double (docs/formats.md:
+    /// "numbers round-trip exactly"); the default serde_json parser was 1 ulp off for some.
+    #[test]
+    fn every_finite_number_round_trips_exactly(v in prop::collection::vec(any::<f64>().prop_filter("finite", |x| x.is_finite()), 6)) {
+        let text = format!(
+            r#"{{"a": [[{:e}, {:e}], [{:e}, {:e}]], "b": [[{:e}], [{:e}]], "c": [[1.0, 0.0]], "d": [[0.0]], "dt": 0.02}}"#,
+            v[0], v[1], v[2], v[3], v[4], v[5]
+        );
+        let m = ModelFile::from_json(&text).unwrap();
+        let back = ModelFile::from_json(&m.to_json()).unwrap();
+        let a = back.system.a();
+        prop_assert_eq!(
+            [a[(0, 0)], a[(0, 1)], a[(1, 0)], a[(1, 1)], back.system.b()[(0, 0)], back.system.b()[(1, 0)]],
+            [v[0], v[1], v[2], v[3], v[4], v[5]]
+        );
+    }
+}
