@@ -94,22 +94,9 @@ impl ParseError {
     }
 }
 
-/// At most 200 characters of `s` on one line (control characters escaped): the parser's
-/// messages can quote the input.
+/// At most 200 characters of `s` on one line: the parser's messages can quote the input.
 fn one_line(s: &str) -> String {
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i == 200 {
-            out.push('…');
-            break;
-        }
-        if c.is_control() {
-            out.extend(c.escape_default());
-        } else {
-            out.push(c);
-        }
-    }
-    out
+    washout_core::error::quoted(s, 200)
 }
 
 /// Parses and validates one text message.

@@ -82,5 +82,24 @@ pub enum Error {
     Format(String),
 }
 
+/// Text from a user (a file, a flag, a message) as an error quotes it: control characters
+/// escaped, so no line break or terminal sequence reaches a one-line error, and at most
+/// `max_chars` characters (then `…`).
+pub fn quoted(text: &str, max_chars: usize) -> String {
+    let mut out = String::new();
+    for (i, c) in text.chars().enumerate() {
+        if i == max_chars {
+            out.push('…');
+            break;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// Result type of the core library.
 pub type Result<T> = std::result::Result<T, Error>;

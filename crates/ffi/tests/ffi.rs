@@ -202,57 +202,18 @@ fn errors_are_one_line_and_null_is_never_dereferenced() {
     unsafe {
         assert!(washout_controller_load(std::ptr::null(), std::ptr::null_mut(), 0).is_null());
         let one = [0.5];
-        let h = washout_controller_new(
-            1,
-            1,
-            1,
-            std::ptr::null(),
-            one.as_ptr(),
-            one.as_ptr(),
-            one.as_ptr(),
-            0.02,
-            err.as_mut_ptr(),
-            err.len(),
-        );
+        // A 1-state SISO controller: `a` given or NULL, `m` measurements, sampling time `dt`.
+        let (e, e_len) = (err.as_mut_ptr(), err.len());
+        let build = |a: *const f64, m: usize, dt: f64| {
+            washout_controller_new(1, m, 1, a, one.as_ptr(), one.as_ptr(), one.as_ptr(), dt, e, e_len)
+        };
+        let h = build(std::ptr::null(), 1, 0.02);
         assert!(h.is_null() && error_text(&err).contains("a is NULL"));
-        let h = washout_controller_new(
-            1,
-            0,
-            1,
-            one.as_ptr(),
-            one.as_ptr(),
-            one.as_ptr(),
-            one.as_ptr(),
-            0.02,
-            err.as_mut_ptr(),
-            err.len(),
-        );
+        let h = build(one.as_ptr(), 0, 0.02);
         assert!(h.is_null() && error_text(&err).contains("at least one input"));
-        let h = washout_controller_new(
-            1,
-            1,
-            1,
-            one.as_ptr(),
-            one.as_ptr(),
-            one.as_ptr(),
-            one.as_ptr(),
-            -1.0,
-            err.as_mut_ptr(),
-            err.len(),
-        );
+        let h = build(one.as_ptr(), 1, -1.0);
         assert!(h.is_null() && error_text(&err).contains("sampling time"));
-        let h = washout_controller_new(
-            1,
-            1,
-            1,
-            one.as_ptr(),
-            one.as_ptr(),
-            one.as_ptr(),
-            one.as_ptr(),
-            0.02,
-            err.as_mut_ptr(),
-            err.len(),
-        );
+        let h = build(one.as_ptr(), 1, 0.02);
         assert!(!h.is_null());
         let mut u = [1.0];
         assert_eq!(washout_controller_step(h, std::ptr::null(), u.as_mut_ptr()), -1);

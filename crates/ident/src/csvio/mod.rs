@@ -127,20 +127,7 @@ pub(crate) fn long_line_error(path: &Path, row: usize) -> IdentError {
 /// escaped (no line break or terminal sequence reaches the one-line error), at most 40
 /// characters.
 pub(crate) fn shown(text: &[u8]) -> String {
-    let s = String::from_utf8_lossy(text);
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i == 40 {
-            out.push('…');
-            break;
-        }
-        if c.is_control() {
-            out.extend(c.escape_default());
-        } else {
-            out.push(c);
-        }
-    }
-    out
+    washout_core::error::quoted(&String::from_utf8_lossy(text), 40)
 }
 
 /// The selected names must be non-empty and distinct (a column used twice would be fitted to

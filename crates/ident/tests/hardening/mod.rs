@@ -18,6 +18,21 @@ use washout_ident::subspace::Options;
 use washout_ident::validate::validate_record;
 use washout_ident::{IdentError, IoData};
 
+/// Options with the order and horizons fixed, D = 0, no refinement.
+fn fixed(order: usize, past: usize, future: usize) -> EstimateOptions {
+    EstimateOptions {
+        subspace: Options {
+            order: Some(order),
+            past: Some(past),
+            future: Some(future),
+            ..Default::default()
+        },
+        feedthrough: Feedthrough::Zero,
+        refine: false,
+        ..Default::default()
+    }
+}
+
 fn s(v: &[&str]) -> Vec<String> {
     v.iter().map(|x| x.to_string()).collect()
 }
@@ -197,22 +212,7 @@ fn identification_does_not_depend_on_the_units() {
 fn validation_does_not_depend_on_the_units() {
     let (u, y) = closed_loop(1500, 11);
     let base = record(&u, &y, 1.0, 1.0);
-    let est = estimate(
-        &base,
-        0.02,
-        &EstimateOptions {
-            subspace: Options {
-                order: Some(2),
-                past: Some(10),
-                future: Some(5),
-                ..Default::default()
-            },
-            feedthrough: Feedthrough::Zero,
-            refine: false,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let est = estimate(&base, 0.02, &fixed(2, 10, 5)).unwrap();
     let (m, k, _) = est.model();
     let opts = CompareOptions {
         horizons: vec![1, 5],
@@ -426,22 +426,7 @@ fn sizes_are_checked_before_allocating() {
 fn residual_tests_need_a_lag() {
     let (u, y) = closed_loop(600, 9);
     let data = record(&u, &y, 1.0, 1.0);
-    let est = estimate(
-        &data,
-        0.02,
-        &EstimateOptions {
-            subspace: Options {
-                order: Some(2),
-                past: Some(8),
-                future: Some(4),
-                ..Default::default()
-            },
-            feedthrough: Feedthrough::Zero,
-            refine: false,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let est = estimate(&data, 0.02, &fixed(2, 8, 4)).unwrap();
     let (m, k, _) = est.model();
     for lags in [0, washout_ident::validate::MAX_LAGS + 1] {
         assert!(est.validation(&data, lags, 0).is_err(), "validation, {lags} lags");
