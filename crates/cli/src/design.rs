@@ -3,12 +3,10 @@
 use crate::fail::{in_file, Failure};
 use crate::{files, numbers, poles, report};
 use clap::{Args, ValueEnum};
-use nalgebra::DMatrix;
 use std::path::PathBuf;
 use washout_core::format::{MarginRecord, ModelFile};
-use washout_core::washout::{
-    self, acceptance, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
-};
+use washout_core::washout::h2::{Blocking, Disturbance};
+use washout_core::washout::options::{self, DesignError, DesignOptions};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Method {
@@ -74,7 +72,7 @@ pub struct DesignArgs {
     #[arg(long, default_value_t = 0.03, value_parser = numbers::non_negative)]
     pub keep: f64,
     /// H2: the weight ρ of var u against var y.
-    #[arg(long, default_value_t = washout_sim::experiment::EFFORT_WEIGHT, value_parser = numbers::non_negative)]
+    #[arg(long, default_value_t = washout_core::washout::options::EFFORT_WEIGHT, value_parser = numbers::non_negative)]
     pub effort_weight: f64,
     /// H2: a single or a double steady-state blocking zero.
     #[arg(long, value_enum, default_value_t = BlockingArg::Single)]
@@ -84,73 +82,80 @@ pub struct DesignArgs {
     pub force: bool,
 }
 
-fn spec(args: &DesignArgs, plant: &washout_core::StateSpace) -> Result<DesignSpec, Failure> {
-    let method = args
-        .method
-        .unwrap_or(if args.state_poles.is_some() || args.observer_poles.is_some() {
-            Method::Poles
-        } else {
-            Method::Lqr
-        });
-    let (n, r, m) = (plant.nstates(), plant.ninputs(), plant.noutputs());
-    let q = args.state_weight;
-    let qy = args.output_weight;
-    let rw = args.input_weight;
-    let qn = args.process_noise;
-    let rn = args.measurement_noise;
-    Ok(match method {
-        Method::Poles => {
-            let parse = |s: &Option<String>, flag: &str| -> Result<Vec<washout_core::C64>, Failure> {
-                let s = s
-                    .as_ref()
-                    .ok_or_else(|| Failure::input(format!("--method poles needs --{flag}")))?;
-                poles::parse_list(s).map_err(|e| Failure::input(format!("--{flag}: {e}")))
-            };
-            DesignSpec {
-                state_feedback: StateFeedbackChoice::Poles(parse(&args.state_poles, "state-poles")?),
-                observer: ObserverChoice::Poles(parse(&args.observer_poles, "observer-poles")?),
-            }
+/// The settings of the command as the core's [`DesignOptions`] (the same names).
+fn options(args: &DesignArgs) -> Result<DesignOptions, Failure> {
+    let list = |s: &Option<String>, flag: &str| -> Result<Option<Vec<washout_core::C64>>, Failure> {
+        s.as_ref()
+            .map(|s| poles::parse_list(s).map_err(|e| Failure::input(format!("--{flag}: {e}"))))
+            .transpose()
+    };
+    let mut o = DesignOptions::default();
+    o.method = args.method.map(|m| match m {
+        Method::Poles => options::Method::Poles,
+        Method::Lqr => options::Method::Lqr,
+        Method::Modal => options::Method::Modal,
+        Method::H2 => options::Method::H2,
+    });
+    o.state_poles = list(&args.state_poles, "state-poles")?;
+    o.observer_poles = list(&args.observer_poles, "observer-poles")?;
+    o.state_weight = args.state_weight;
+    o.output_weight = args.output_weight;
+    o.input_weight = args.input_weight;
+    o.process_noise = args.process_noise;
+    o.measurement_noise = args.measurement_noise;
+    o.zeta = args.zeta;
+    o.max_damping = args.max_damping;
+    o.keep = args.keep;
+    o.effort_weight = args.effort_weight;
+    o.blocking = match args.blocking {
+        BlockingArg::Single => Blocking::Single,
+        BlockingArg::Double => Blocking::Double,
+    };
+    Ok(o)
+}
+
+/// The settings' names in a message written as this command's flags (`state_poles` →
+/// `--state-poles`, `method h2` → `--method h2`).
+fn as_flags(message: &str) -> String {
+    const NAMES: [&str; 12] = [
+        "method",
+        "state_poles",
+        "observer_poles",
+        "state_weight",
+        "output_weight",
+        "input_weight",
+        "process_noise",
+        "measurement_noise",
+        "zeta",
+        "max_damping",
+        "keep",
+        "effort_weight",
+    ];
+    message
+        .split(' ')
+        .map(|w| match NAMES.iter().find(|n| **n == w) {
+            Some(n) => format!("--{}", n.replace('_', "-")),
+            None => w.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// A design error as the command reports it: the settings' names as flags, the plant's file.
+fn design_failure(plant: &std::path::Path, e: DesignError) -> Failure {
+    let mut f = in_file(plant, e.error);
+    let part = match e.part {
+        "settings" => {
+            f.message = as_flags(&f.message);
+            return f;
         }
-        Method::Lqr => {
-            if rw <= 0.0 || rn <= 0.0 {
-                return Err(Failure::input("--input-weight and --measurement-noise must be > 0"));
-            }
-            let qm = DMatrix::identity(n, n) * q + plant.c().transpose() * plant.c() * qy;
-            DesignSpec {
-                state_feedback: StateFeedbackChoice::Lqr {
-                    q: qm,
-                    r: DMatrix::identity(r, r) * rw,
-                },
-                observer: ObserverChoice::Kalman {
-                    qn: DMatrix::identity(n, n) * qn,
-                    rn: DMatrix::identity(m, m) * rn,
-                },
-            }
-        }
-        Method::Modal | Method::H2 => {
-            let select = ModeSelection {
-                keep_near_steady_state: args.keep,
-                max_damping: args.max_damping,
-            };
-            let (tf, to) = match args.zeta {
-                Some(z) if (0.0..=1.0).contains(&z) && z > 0.0 => (ModalTarget::Damping(z), ModalTarget::Damping(z)),
-                Some(z) => return Err(Failure::input(format!("--zeta must be in (0, 1], got {z}"))),
-                None => {
-                    if q <= 0.0 || rw <= 0.0 || qn <= 0.0 || rn <= 0.0 {
-                        return Err(Failure::input("modal LQR needs positive --state-weight, --input-weight, --process-noise, --measurement-noise"));
-                    }
-                    (ModalTarget::Lqr { q, r: rw }, ModalTarget::Lqr { q: qn, r: rn })
-                }
-            };
-            DesignSpec {
-                state_feedback: StateFeedbackChoice::Modal(ModalSpec {
-                    select: select.clone(),
-                    target: tf,
-                }),
-                observer: ObserverChoice::Modal(ModalSpec { select, target: to }),
-            }
-        }
-    })
+        "state feedback F" => "state feedback F (--state-poles / LQR weights)",
+        "observer L" => "observer L (--observer-poles / noise covariances)",
+        "controller" | "H2 design" => return f,
+        p => p,
+    };
+    f.message = format!("{part}: {}", f.message);
+    f
 }
 
 /// The most plant states `design` takes: a design's margin and frequency sweeps grow as n³
@@ -177,45 +182,22 @@ fn write_controller(staged: files::Staged, path: &std::path::Path, out: &ModelFi
     staged.commit().map(|_| ())
 }
 
-/// [`washout::design`] step by step, so that an error names the part it comes from.
-fn design_named(
-    plant: &washout_core::StateSpace,
-    spec: &DesignSpec,
-) -> Result<washout::WashoutDesign, (&'static str, washout_core::Error)> {
-    washout::existence(plant).map_err(|e| ("plant", e))?;
-    washout::stabilizable_and_detectable(plant).map_err(|e| ("plant", e))?;
-    let f = washout::gains::state_feedback(plant, &spec.state_feedback)
-        .map_err(|e| ("state feedback F (--state-poles / LQR weights)", e))?;
-    let l = washout::gains::observer(plant, &spec.observer)
-        .map_err(|e| ("observer L (--observer-poles / noise covariances)", e))?;
-    washout::design_from_gains(plant, f, l).map_err(|e| ("controller", e))
-}
-
 pub fn run(args: DesignArgs) -> Result<(), Failure> {
     let mut outputs = files::Outputs::new(&[&args.plant], args.force);
     outputs.plan("-o", &args.output, &[])?;
     let staged = outputs.stage()?;
-    if args.method == Some(Method::H2) {
-        return run_h2(&args, staged);
-    }
-    let plant = design_plant(&args.plant)?.system;
-    let spec = spec(&args, &plant)?;
-    let d = design_named(&plant, &spec).map_err(|(part, e)| {
-        let mut f = in_file(&args.plant, e);
-        f.message = format!("{part}: {}", f.message);
-        f
-    })?;
-    // The acceptance policy of the command: refuse what is numerically wrong, warn about what
-    // is fragile (a small modulus margin, a slow mode moved next to the blocking zero).
-    let policy = acceptance::Policy::numerical().with_keep(args.keep);
-    let mut verdict = acceptance::assess(&plant, &d.diagnostics, Some((&d.f, &d.l)), &policy);
-    verdict
-        .rejections
-        .extend(acceptance::requested_mismatch(&plant, &d, &spec, &policy));
-    if let Some(r) = verdict.rejections.into_iter().next() {
-        return Err(in_file(&args.plant, washout_core::Error::Rejected(r)));
-    }
-    let warnings: Vec<String> = verdict.warnings.iter().map(|w| w.to_string()).collect();
+    let file = design_plant(&args.plant)?;
+    let opts = options(&args)?;
+    let dist = match (&file.k, &file.noise_cov) {
+        (Some(k), Some(noise_cov)) => Some(Disturbance {
+            k: k.clone(),
+            noise_cov: noise_cov.clone(),
+        }),
+        _ => None,
+    };
+    let plant = file.system;
+    let designed = options::design(&plant, dist.as_ref(), &opts).map_err(|e| design_failure(&args.plant, e))?;
+    let d = &designed.design;
     let mut out = ModelFile::new(d.controller.clone());
     out.f = Some(d.f.clone());
     out.l = Some(d.l.clone());
@@ -223,106 +205,28 @@ pub fn run(args: DesignArgs) -> Result<(), Failure> {
     out.margins = Some(MarginRecord::new(
         &d.diagnostics.margins,
         d.diagnostics.peak_gain,
-        warnings,
+        designed.warnings.clone(),
     ));
     write_controller(staged, &args.output, &out)?;
     // Printed once the file is in place (a closed pipe cannot interrupt the commit).
-    for w in out.margins.iter().flat_map(|m| &m.warnings) {
+    for w in &designed.warnings {
         eprintln!("warning: {w}");
     }
-    print!("{}", report::design(&plant, &d));
+    print!("{}", report::design(&plant, d));
+    if let Some(h) = &designed.h2 {
+        print_h2(&opts, h);
+    }
     println!("wrote {}", args.output.display());
     Ok(())
 }
 
-/// `--method h2`: the modal design (the command's modal options) and LQR with the model's
-/// predictor gain as starts, BFGS on J inside `Policy::apply` (washout_core::washout::h2).
-fn run_h2(args: &DesignArgs, staged: files::Staged) -> Result<(), Failure> {
-    use washout_core::washout::h2::{self, Blocking, Disturbance};
-    let file = design_plant(&args.plant)?;
-    let plant = file.system;
-    let rho = args.effort_weight;
-    let (Some(k), Some(noise_cov)) = (file.k, file.noise_cov) else {
-        return Err(Failure::input(format!(
-            "{}: --method h2 needs an identified model with `k` and `noise_cov` (washout identify writes them)",
-            args.plant.display()
-        )));
-    };
-    if !plant.is_discrete() {
-        return Err(Failure::input(format!(
-            "{}: --method h2 designs for discrete-time models",
-            args.plant.display()
-        )));
-    }
-    let dist = Disturbance { k, noise_cov };
-    let blocking = match args.blocking {
-        BlockingArg::Single => Blocking::Single,
-        BlockingArg::Double => Blocking::Double,
-    };
-    let policy = acceptance::Policy::apply();
-    let modal = design_named(&plant, &spec(args, &plant)?);
-    let mut starts = Vec::new();
-    let mut modal_cost = None;
-    if let Ok(d) = &modal {
-        modal_cost = h2::loop_cost(&plant, &dist, rho, &d.controller).ok();
-        starts.push(h2::Start {
-            name: "modal".into(),
-            f: d.f.clone(),
-            l: d.l.clone(),
-        });
-    }
-    if let Ok(s) = h2::lqr_start(&plant, &dist, rho) {
-        starts.push(s);
-    }
-    // The double zero amplifies high frequencies more for the same gains (Q₁ ~ (I − A)⁻²):
-    // as in the experiment, its modal start has the state weight cut 3× until it passes.
-    let h2_spec = h2::Spec::new(rho, blocking).with_policy(policy);
-    if blocking == Blocking::Double {
-        let base = spec(args, &plant)?;
-        if let StateFeedbackChoice::Modal(ModalSpec {
-            select,
-            target: ModalTarget::Lqr { q, r },
-        }) = &base.state_feedback
-        {
-            let cut_modal = (1..9).filter_map(|k| {
-                let weight = q * 3f64.powi(-k);
-                let cut = DesignSpec {
-                    state_feedback: StateFeedbackChoice::Modal(ModalSpec {
-                        select: select.clone(),
-                        target: ModalTarget::Lqr { q: weight, r: *r },
-                    }),
-                    observer: base.observer.clone(),
-                };
-                design_named(&plant, &cut).ok().map(|d| h2::Start {
-                    name: format!("modal, state weight {weight:.3}"),
-                    f: d.f,
-                    l: d.l,
-                })
-            });
-            starts.extend(h2::first_admissible(&plant, &dist, &h2_spec, cut_modal));
-        }
-    }
-    let d = h2::design(&plant, &dist, &h2_spec, &starts).map_err(|e| in_file(&args.plant, e))?;
-    let mut out = ModelFile::new(d.controller.clone());
-    out.f = Some(d.f.clone());
-    out.l = Some(d.l.clone());
-    out.kind = Some("washout".into());
-    out.margins = Some(MarginRecord::new(
-        &d.diagnostics.margins,
-        d.diagnostics.peak_gain,
-        Vec::new(),
-    ));
-    write_controller(staged, &args.output, &out)?;
-    let wd = washout::WashoutDesign {
-        controller: d.controller.clone(),
-        f: d.f.clone(),
-        l: d.l.clone(),
-        diagnostics: d.diagnostics.clone(),
-    };
-    print!("{}", report::design(&plant, &wd));
+/// The report of `--method h2`: J, each start's descent, the modal design's J.
+fn print_h2(opts: &DesignOptions, h: &options::H2Outcome) {
+    let d = &h.design;
     println!(
-        "H2 design ({}), rho = {rho}: J = var y + rho var u = {:.4e} (var y {:.4e}, var u {:.4e}) from the {} start",
-        blocking.name(),
+        "H2 design ({}), rho = {}: J = var y + rho var u = {:.4e} (var y {:.4e}, var u {:.4e}) from the {} start",
+        opts.blocking.name(),
+        opts.effort_weight,
         d.cost.total,
         d.cost.output,
         d.cost.effort,
@@ -338,14 +242,11 @@ fn run_h2(args: &DesignArgs, staged: files::Staged) -> Result<(), Failure> {
             _ => {}
         }
     }
-    match (&modal, modal_cost) {
-        (Ok(_), Some(c)) => println!(
+    match &h.modal {
+        Ok(c) => println!(
             "modal washout design, K(1) = 0 (the command's modal options): J = {:.4e} (var y {:.4e}, var u {:.4e})",
             c.total, c.output, c.effort
         ),
-        (Err((part, e)), _) => println!("modal design: {part}: {e}"),
-        _ => println!("modal design: its closed loop is not stable, J is infinite"),
+        Err(why) => println!("modal design: {why}"),
     }
-    println!("wrote {}", args.output.display());
-    Ok(())
 }

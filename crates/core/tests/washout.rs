@@ -4,6 +4,8 @@
 mod common;
 #[path = "washout/h2.rs"]
 mod h2;
+#[path = "washout/options.rs"]
+mod options;
 
 use common::*;
 use nalgebra::{DMatrix, DVector};

@@ -146,8 +146,8 @@ impl Default for ExperimentConfig {
     }
 }
 
-/// The default ρ of the design objective (docs/experiment.md).
-pub const EFFORT_WEIGHT: f64 = 0.1;
+/// The effort weight ρ of the experiment's objective J = var y + ρ var u (the core's default).
+pub use washout_core::washout::options::EFFORT_WEIGHT;
 
 /// One scored phase of a run (no excitation).
 #[derive(Debug, Clone)]

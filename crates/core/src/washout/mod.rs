@@ -22,6 +22,7 @@ pub mod diagnostics;
 pub mod double;
 pub mod gains;
 pub mod h2;
+pub mod options;
 
 use crate::error::{Error, Result};
 use crate::linalg::{self, C64};
