@@ -8,7 +8,7 @@
 //! F = v + u over the next interval.
 
 use crate::operator::Operator;
-use crate::plant::InclinedPendulum;
+use crate::plant::{InclinedPendulum, State};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -155,10 +155,96 @@ pub struct RunResult {
     pub fell_with_support: bool,
 }
 
+/// The manual control system of Section V, advanced one sample at a time: the pendulum on the
+/// inclined rail (RK4 sub-steps, input held over the interval) and the simulated operator, with
+/// room for a support input u that the caller computes from [`theta`](Self::theta). This is the
+/// plant-and-operator half of [`run`], for a driver (such as the Python binding) that runs the
+/// support controller itself. Per sample: [`set_alpha`](Self::set_alpha) (if the incline
+/// drifts), [`operator_input`](Self::operator_input) for v, the caller's u from θ,
+/// [`advance`](Self::advance) with F = v + u, [`fallen`](Self::fallen).
+#[derive(Debug, Clone)]
+pub struct ManualLoop {
+    plant: InclinedPendulum,
+    op: Operator,
+    s: State,
+    /// The force held over the last interval (N): what the cart feels at the sample instant.
+    f_applied: f64,
+    h: f64,
+    substeps: usize,
+}
+
+impl ManualLoop {
+    /// Starts upright with θ(0) − α = `theta0` (α the plant's own), at rest, with the holding
+    /// force (M+m) g sin α applied; sampling time `h` (s), `substeps` RK4 steps per sample.
+    pub fn new(plant: InclinedPendulum, op: Operator, theta0: f64, h: f64, substeps: usize) -> Self {
+        let s = [0.0, 0.0, plant.params.alpha + theta0, 0.0];
+        let f_applied = plant.holding_force();
+        ManualLoop {
+            plant,
+            op,
+            s,
+            f_applied,
+            h,
+            substeps,
+        }
+    }
+
+    /// The plant state [x, ẋ, θ, θ̇] at this sample.
+    pub fn state(&self) -> State {
+        self.s
+    }
+
+    /// The measured angle θ (rad), what the encoder reads and the support controller sees.
+    pub fn theta(&self) -> f64 {
+        self.s[2]
+    }
+
+    /// The rail angle α now (rad).
+    pub fn alpha(&self) -> f64 {
+        self.plant.params.alpha
+    }
+
+    /// Sets the rail angle α (rad) for this sample and the interval after it (a drifting
+    /// incline); the state is kept.
+    pub fn set_alpha(&mut self, alpha: f64) {
+        self.plant.params.alpha = alpha;
+    }
+
+    /// The operator's force v (N) for this sample: they perceive [x, ẋ, φ, φ̇, φ̈] with
+    /// φ = θ − α and φ̈ from the plant under the force held over the last interval. Advances
+    /// the operator one sample: call it once per sample.
+    pub fn operator_input(&mut self) -> f64 {
+        let s = &self.s;
+        let phi = s[2] - self.plant.params.alpha;
+        let phidd = self.plant.rhs(s, self.f_applied)[3];
+        self.op.step([s[0], s[1], phi, s[3], phidd])
+    }
+
+    /// Applies F = v + u (operator plus support, N) to the cart over the next interval.
+    pub fn advance(&mut self, v: f64, u: f64) {
+        self.f_applied = v + u;
+        self.s = self.plant.step(&self.s, self.f_applied, self.h, self.substeps);
+    }
+
+    /// Has the run ended: |θ − α| above `fall_angle` (rad), the cart at the end of the rail, or
+    /// a non-finite state?
+    pub fn fallen(&self, fall_angle: f64) -> bool {
+        let s = &self.s;
+        (s[2] - self.plant.params.alpha).abs() > fall_angle
+            || self.plant.off_rail(s)
+            || !s.iter().all(|v| v.is_finite())
+    }
+
+    /// The operator, as advanced so far.
+    pub fn into_operator(self) -> Operator {
+        self.op
+    }
+}
+
 /// Runs the loop from the upright state with θ(0) − α = `theta0`; `support` is the real-time
 /// controller (switched on at the start, with its fade) or `None` for manual control only;
 /// `alpha(t)` gives the rail angle (constant, or drifting), and the plant's own α is the initial
-/// one.
+/// one. The plant and operator are a [`ManualLoop`]; `op` is left advanced as it was by the run.
 pub fn run(
     plant: &InclinedPendulum,
     op: &mut Operator,
@@ -169,37 +255,35 @@ pub fn run(
 ) -> RunResult {
     let steps = (cfg.duration / cfg.h).round() as usize;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut pl = *plant;
-    let mut s = [0.0, 0.0, pl.params.alpha + theta0, 0.0];
-    let mut f_applied = pl.holding_force();
+    let mut lp = ManualLoop::new(*plant, op.clone(), theta0, cfg.h, cfg.substeps);
     let mut tr = Trace::default();
     let mut theta_mean = ThetaMean::new(cfg.h, cfg.supervisor.mean_time_constant);
-    let mut x_prev = s[0];
+    let mut x_prev = lp.state()[0];
     let (mut fell, mut interventions, mut fell_with_support) = (None, 0usize, false);
     if let Some(rt) = support.as_deref_mut() {
         rt.set_support(true);
     }
     for k in 0..steps {
         let t = k as f64 * cfg.h;
-        pl.params.alpha = alpha(t);
-        let phi = s[2] - pl.params.alpha;
-        let phidd = pl.rhs(&s, f_applied)[3];
-        let v = op.step([s[0], s[1], phi, s[3], phidd]);
+        lp.set_alpha(alpha(t));
+        let v = lp.operator_input();
+        let [x, ..] = lp.state();
+        let theta = lp.theta();
         let mut u = 0.0;
         let mut gain = 0.0;
-        let theta_dev = theta_mean.deviation(s[2]);
-        let x_ahead = cfg.supervisor.predicted_x(s[0], x_prev, cfg.h);
-        x_prev = s[0];
+        let theta_dev = theta_mean.deviation(theta);
+        let x_ahead = cfg.supervisor.predicted_x(x, x_prev, cfg.h);
+        x_prev = x;
         if let Some(rt) = support.as_deref_mut() {
             if rt.support() && cfg.supervisor.outside(theta_dev, x_ahead) {
                 rt.set_support(false);
                 interventions += 1;
             }
-            if rt.status().gain > 0.0 && cfg.supervisor.must_cut(theta_dev, s[0]) {
+            if rt.status().gain > 0.0 && cfg.supervisor.must_cut(theta_dev, x) {
                 rt.set_support(false);
                 rt.reset();
             }
-            u = rt.step(&[s[2]]).map(|u| u[0]).unwrap_or(0.0);
+            u = rt.step(&[theta]).map(|u| u[0]).unwrap_or(0.0);
             gain = rt.status().gain;
         }
         if cfg.excitation_std > 0.0 {
@@ -207,20 +291,20 @@ pub fn run(
             u += cfg.excitation_std * e;
         }
         tr.t.push(t);
-        tr.theta.push(s[2]);
-        tr.x.push(s[0]);
+        tr.theta.push(theta);
+        tr.x.push(x);
         tr.v.push(v);
         tr.u.push(u);
-        tr.alpha.push(pl.params.alpha);
+        tr.alpha.push(lp.alpha());
         tr.gain.push(gain);
-        f_applied = v + u;
-        s = pl.step(&s, f_applied, cfg.h, cfg.substeps);
-        if (s[2] - pl.params.alpha).abs() > cfg.fall_angle || pl.off_rail(&s) || !s.iter().all(|v| v.is_finite()) {
+        lp.advance(v, u);
+        if lp.fallen(cfg.fall_angle) {
             fell = Some(t + cfg.h);
             fell_with_support = tr.gain.last().is_some_and(|g| *g > 0.0);
             break;
         }
     }
+    *op = lp.into_operator();
     RunResult {
         trace: tr,
         fell,

@@ -9,7 +9,7 @@ use washout_core::{Domain, StateSpace};
 use washout_sim::metrics::{metrics, welch};
 use washout_sim::operator::{Operator, OperatorParams};
 use washout_sim::plant::InclinedPendulum;
-use washout_sim::sampled::{run, RunConfig};
+use washout_sim::sampled::{run, ManualLoop, RunConfig};
 
 /// u = −k (y − w), w = 0.95 w + 0.05 y: the washout-filter aided controller (9) with its pole
 /// at 0.95; with k < 0 it pushes θ away.
@@ -192,4 +192,65 @@ fn no_run_ends_with_the_support_on() {
             "k {k}: a fall without any intervention"
         );
     }
+}
+
+/// The reference operator with `seed`, trimmed for `plant`, sampled at 20 ms.
+fn seeded_operator(plant: &InclinedPendulum, seed: u64) -> Operator {
+    Operator::new(
+        OperatorParams::default(),
+        0.02,
+        plant.holding_force(),
+        ChaCha8Rng::seed_from_u64(seed),
+    )
+}
+
+/// A [`ManualLoop`] driven by hand (manual control: v from the operator, u given) for
+/// `duration` s or until the fall; the recorded θ and x per sample, as [`run`] records them.
+fn drive_by_hand(plant: &InclinedPendulum, seed: u64, u: f64, duration: f64) -> (Vec<f64>, Vec<f64>) {
+    let cfg = RunConfig::default();
+    let mut lp = ManualLoop::new(*plant, seeded_operator(plant, seed), 0.01, cfg.h, cfg.substeps);
+    let (mut theta, mut x) = (vec![], vec![]);
+    for _ in 0..(duration / cfg.h).round() as usize {
+        let v = lp.operator_input();
+        theta.push(lp.theta());
+        x.push(lp.state()[0]);
+        lp.advance(v, u);
+        if lp.fallen(cfg.fall_angle) {
+            break;
+        }
+    }
+    (theta, x)
+}
+
+/// The manual control system of Section V driven sample by sample is the loop of [`run`]
+/// without support: the same θ trace, bit for bit, for the same seeds; and the support input u
+/// reaches the cart (F = v + u), so a constant u moves the trace.
+#[test]
+fn a_manual_loop_driven_by_hand_is_the_run_without_support() {
+    let plant = InclinedPendulum::default();
+    let a = plant.params.alpha;
+    for seed in [0u64, 3, 11] {
+        let cfg = RunConfig {
+            seed,
+            ..Default::default()
+        };
+        let mut op = seeded_operator(&plant, seed);
+        let r = run(&plant, &mut op, None, &cfg, 0.01, &|_| a);
+        let (theta, x) = drive_by_hand(&plant, seed, 0.0, cfg.duration);
+        assert_eq!(theta.len(), r.trace.theta.len(), "seed {seed}");
+        let bits = |v: &[f64]| v.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&theta), bits(&r.trace.theta), "seed {seed}: θ differs");
+        assert_eq!(bits(&x), bits(&r.trace.x), "seed {seed}: x differs");
+    }
+    // u is applied: a constant 0.05 N on the cart shifts x and θ within the first second.
+    let (theta0, x0) = drive_by_hand(&plant, 3, 0.0, 1.0);
+    let (theta1, x1) = drive_by_hand(&plant, 3, 0.05, 1.0);
+    assert_eq!(theta0[0], theta1[0]);
+    let gap = |p: &[f64], q: &[f64]| p.iter().zip(q).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+    assert!(gap(&x0, &x1) > 1e-3, "x moved by {:.2e} m only", gap(&x0, &x1));
+    assert!(
+        gap(&theta0, &theta1) > 1e-4,
+        "θ moved by {:.2e} rad only",
+        gap(&theta0, &theta1)
+    );
 }
