@@ -285,8 +285,11 @@ fn estimate_scaled(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result
             ..opts.subspace.clone()
         },
     )?;
+    // With D = 0 given, the D = 0 model is validated beside it too (its factor is the memo's
+    // when the record keeps one): it is then the final subspace model, whose validation the
+    // report reuses instead of a further pass.
     let zero = match feed {
-        None => Some(subspace::identify_record(
+        None | Some(false) => Some(subspace::identify_record(
             data,
             dt,
             &Options {
@@ -294,7 +297,7 @@ fn estimate_scaled(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result
                 ..opts.subspace.clone()
             },
         )?),
-        Some(_) => None,
+        Some(true) => None,
     };
     let (free_val, zero_val) = validate_side_by_side(data, &free, zero.as_ref())?;
     let feedback = Feedback::from_cross(&free_val.tests.cross_corr, free_val.tests.band);

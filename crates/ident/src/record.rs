@@ -67,8 +67,8 @@ impl Record for [IoData] {
         let mut mags = vec![0.0f64; m + r];
         for e in self {
             for (c, g) in mags.iter_mut().enumerate() {
-                let col = if c < m { e.y.column(c) } else { e.u.column(c - m) };
-                *g = col.iter().filter(|v| v.is_finite()).fold(*g, |a, v| a.max(v.abs()));
+                let (x, j) = if c < m { (&e.y, c) } else { (&e.u, c - m) };
+                *g = g.max(largest_finite(&x.as_slice()[j * x.nrows()..(j + 1) * x.nrows()]));
             }
         }
         Ok(mags)
@@ -93,18 +93,110 @@ impl Record for [IoData] {
             let mut from = 0;
             while from < e.len() {
                 let to = (from + BLOCK).min(e.len());
-                y.clear();
-                u.clear();
-                for t in from..to {
-                    y.extend(e.y.row(t).iter());
-                    u.extend(e.u.row(t).iter());
-                }
+                rows_of(&e.y, from, to, &mut y);
+                rows_of(&e.u, from, to, &mut u);
                 sink(Event::Samples { y: &y, u: &u })?;
                 from = to;
             }
             sink(Event::End)?;
         }
         Ok(())
+    }
+}
+
+/// Rows `from..to` of the column-major `x`, row-major into `out` (column by column: each
+/// column of an nalgebra matrix is contiguous).
+fn rows_of(x: &nalgebra::DMatrix<f64>, from: usize, to: usize, out: &mut Vec<f64>) {
+    let (n, c) = (x.nrows(), x.ncols());
+    out.clear();
+    out.resize((to - from) * c, 0.0);
+    let all = x.as_slice();
+    for j in 0..c {
+        let col = &all[j * n + from..j * n + to];
+        if c == 1 {
+            out.copy_from_slice(col);
+        } else {
+            for (k, v) in col.iter().enumerate() {
+                out[k * c + j] = *v;
+            }
+        }
+    }
+}
+
+/// The largest finite |v| of `col` (0 when there is none): eight independent maxima, so that
+/// the loop vectorizes (NaN and ±∞ fail `< ∞` and are skipped).
+fn largest_finite(col: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = col.chunks_exact(8);
+    let rest = chunks.remainder();
+    for ch in chunks {
+        for (a, v) in acc.iter_mut().zip(ch) {
+            let x = v.abs();
+            *a = if x < f64::INFINITY && x > *a { x } else { *a };
+        }
+    }
+    for v in rest {
+        let x = v.abs();
+        if x < f64::INFINITY && x > acc[0] {
+            acc[0] = x;
+        }
+    }
+    acc.iter().fold(0.0, |a, b| a.max(*b))
+}
+
+/// In-memory experiments that keep what estimators ask for repeatedly: the window factors
+/// ([`Record::factor_memo`], so that the feedthrough check and the final estimate share one
+/// accumulation, as for a CSV file) and the channel magnitudes (computed once here).
+#[derive(Debug)]
+pub struct Experiments {
+    data: Vec<IoData>,
+    magnitudes: Vec<f64>,
+    memo: crate::cov::FactorMemo,
+}
+
+impl Experiments {
+    /// Fails when the experiments do not all have the same channels.
+    pub fn new(data: Vec<IoData>) -> Result<Self> {
+        let (m, r) = data.as_slice().channels();
+        if let Some(i) = data.iter().position(|d| (d.noutputs(), d.ninputs()) != (m, r)) {
+            return Err(IdentError::Dimension(format!(
+                "experiment {i} has {} input(s) and {} output(s), experiment 0 {r} and {m}",
+                data[i].ninputs(),
+                data[i].noutputs()
+            )));
+        }
+        let magnitudes = data.as_slice().magnitudes()?;
+        Ok(Experiments {
+            data,
+            magnitudes,
+            memo: Default::default(),
+        })
+    }
+
+    /// The experiments.
+    pub fn data(&self) -> &[IoData] {
+        &self.data
+    }
+}
+
+impl Record for Experiments {
+    fn channels(&self) -> (usize, usize) {
+        self.data.as_slice().channels()
+    }
+    fn names(&self) -> Vec<String> {
+        self.data.as_slice().names()
+    }
+    fn lengths(&self) -> Result<Vec<usize>> {
+        self.data.as_slice().lengths()
+    }
+    fn magnitudes(&self) -> Result<Vec<f64>> {
+        Ok(self.magnitudes.clone())
+    }
+    fn factor_memo(&self) -> Option<&crate::cov::FactorMemo> {
+        Some(&self.memo)
+    }
+    fn pass(&self, sink: &mut dyn FnMut(Event<'_>) -> Result<()>) -> Result<()> {
+        self.data.as_slice().pass(sink)
     }
 }
 

@@ -315,14 +315,28 @@ impl Record for Scaled<'_> {
         self.data.pass(&mut |ev| match ev {
             Event::Samples { y, u } => {
                 whole_samples(y, u, m, r)?;
-                ys.clear();
-                us.clear();
-                ys.extend(y.iter().zip(gy.iter().cycle()).map(|(v, g)| v * g));
-                us.extend(u.iter().zip(gu.iter().cycle()).map(|(v, g)| v * g));
+                scaled_rows(y, &gy, &mut ys);
+                scaled_rows(u, &gu, &mut us);
                 sink(Event::Samples { y: &ys, u: &us })
             }
             Event::End => sink(Event::End),
         })
+    }
+}
+
+/// The row-major samples `x` (rows of `g.len()` channels) times the channel factors `g`, into
+/// `out` (a loop the compiler vectorizes; one factor for a single channel).
+fn scaled_rows(x: &[f64], g: &[f64], out: &mut Vec<f64>) {
+    out.clear();
+    out.resize(x.len(), 0.0);
+    match g {
+        [] => {}
+        [g] => out.iter_mut().zip(x).for_each(|(o, v)| *o = v * g),
+        _ => {
+            for (o, v) in out.chunks_exact_mut(g.len()).zip(x.chunks_exact(g.len())) {
+                o.iter_mut().zip(v).zip(g).for_each(|((o, v), g)| *o = v * g);
+            }
+        }
     }
 }
 

@@ -91,3 +91,55 @@ mod compare;
 mod hardening;
 mod measured;
 mod open_loop;
+
+/// `record::Experiments` (in-memory experiments with a factor memo) gives the estimate of the
+/// plain slice bit for bit, and its passes deliver the samples row-major as stored, for
+/// several channels and experiments (values with a non-power-of-two scale, so that the
+/// scaled pass is exercised).
+#[test]
+fn in_memory_experiments_with_a_memo_estimate_as_the_plain_slice() {
+    use washout_ident::estimate::{estimate, EstimateOptions, Feedthrough};
+    use washout_ident::record::{Event, Experiments};
+    use washout_ident::Record;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let experiment = |rng: &mut rand_chacha::ChaCha8Rng, n: usize| {
+        let u = DMatrix::from_fn(n, 2, |_, _| 3.7 * normal(rng));
+        let mut y = DMatrix::zeros(n, 2);
+        for t in 1..n {
+            y[(t, 0)] = 0.8 * y[(t - 1, 0)] + 0.5 * u[(t - 1, 0)] + 0.1 * normal(rng);
+            y[(t, 1)] = 0.6 * y[(t - 1, 1)] - 0.3 * u[(t - 1, 1)] + 0.2 * y[(t - 1, 0)] + 0.1 * normal(rng);
+        }
+        IoData::new(u, y * 1234.5, 0.1).unwrap()
+    };
+    let data = vec![experiment(&mut rng, 2500), experiment(&mut rng, 1800)];
+    let with_memo = Experiments::new(data.clone()).unwrap();
+    // The pass: row t of experiment e, channel by channel, in order.
+    let mut seen = Vec::new();
+    with_memo
+        .pass(&mut |ev| {
+            if let Event::Samples { y, u } = ev {
+                for (yr, ur) in y.chunks_exact(2).zip(u.chunks_exact(2)) {
+                    seen.push([yr[0], yr[1], ur[0], ur[1]]);
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+    let stored: Vec<[f64; 4]> = data
+        .iter()
+        .flat_map(|e| (0..e.len()).map(move |t| [e.y[(t, 0)], e.y[(t, 1)], e.u[(t, 0)], e.u[(t, 1)]]))
+        .collect();
+    assert_eq!(seen, stored);
+    assert_eq!(with_memo.magnitudes().unwrap(), data.as_slice().magnitudes().unwrap());
+    for feedthrough in [Feedthrough::Auto, Feedthrough::Zero, Feedthrough::Estimate] {
+        let mut opts = EstimateOptions::default();
+        opts.subspace.order = Some(2);
+        opts.feedthrough = feedthrough;
+        let a = estimate(&data, 0.1, &opts).unwrap();
+        let b = estimate(&with_memo, 0.1, &opts).unwrap();
+        assert_eq!(a.model(), b.model(), "{feedthrough:?}");
+    }
+    // Experiments of different channels are refused.
+    let odd = IoData::new(DMatrix::zeros(100, 1), DMatrix::zeros(100, 2), 0.1).unwrap();
+    assert!(Experiments::new(vec![data[0].clone(), odd]).is_err());
+}
