@@ -160,6 +160,26 @@ def loop_variances(model, k):
 # ----------------------------------------------------------------------------------------
 
 
+# The README's printed numbers (its worked example and its H2 example), to 4-6 digits.
+README_NUMBERS = {
+    "plant poles": [0.9206, 1.0862],
+    "controller poles": [0.283532, 1.152913],
+    "H2 J": 1.5339e-1,
+    "H2 var y": 1.0248e-1,
+    "H2 var u": 5.0904e-1,
+    "modal J": 2.4188e-1,
+    "modal var y": 2.2312e-1,
+    "modal var u": 1.8753e-1,
+}
+
+
+def differs_from_readme(name, value) -> bool:
+    """Whether `value` differs from the README's number in its last printed digit."""
+    want = np.atleast_1d(README_NUMBERS[name]).astype(float)
+    got = np.sort(np.real(np.atleast_1d(value)).astype(float))
+    return got.shape != want.shape or bool(np.any(np.abs(got - want) > 6e-5 * np.abs(want)))
+
+
 def part1() -> None:
     print("=" * 88)
     print("Part 1. The README's worked example from Python")
@@ -222,14 +242,13 @@ def part1() -> None:
             print(f"  start {s.name}: J {rust_e(s.start_cost, 4)} -> {rust_e(s.cost, 4)} in {s.iterations} iterations")
         elif s.refused:
             print(f"  start {s.name}: not used: {s.refused}")
-    # The modal design with the command's modal options (the H2 descent's modal start); the
-    # binding reports only its J, so var y and var u come from numpy's Lyapunov equation.
-    km = washout.design(m, method="modal")
-    mvy, mvu = loop_variances(m, km)
+    # The modal design with the command's modal options (the H2 descent's modal start).
     print(
         f"modal washout design, K(1) = 0 (the command's modal options): J = {rust_e(h2.modal_cost, 4)} "
-        f"(var y {rust_e(mvy, 4)}, var u {rust_e(mvu, 4)})"
+        f"(var y {rust_e(h2.modal_output_variance, 4)}, var u {rust_e(h2.modal_effort_variance, 4)})"
     )
+    km = washout.design(m, method="modal")
+    mvy, mvu = loop_variances(m, km)
     print("README: J = 1.5339e-1 (var y 1.0248e-1, var u 5.0904e-1) from the modal start;"
           " modal J = 2.4188e-1 (var y 2.2312e-1, var u 1.8753e-1)")
     hvy, hvu = loop_variances(m, kh)
@@ -240,6 +259,21 @@ def part1() -> None:
     )
     ctrl_poles = np.linalg.eigvals(kh.a)
     print(f"  H2 controller's largest pole modulus {np.abs(ctrl_poles).max():.4f} (the policy's limit 0.995)")
+    # The README's numbers, checked: a newcomer gets what it prints.
+    ours = {
+        "plant poles": plant.poles(),
+        "controller poles": d.controller_poles,
+        "H2 J": h2.cost,
+        "H2 var y": h2.output_variance,
+        "H2 var u": h2.effort_variance,
+        "modal J": h2.modal_cost,
+        "modal var y": h2.modal_output_variance,
+        "modal var u": h2.modal_effort_variance,
+    }
+    off = [name for name, value in ours.items() if differs_from_readme(name, value)]
+    if off:
+        sys.exit(f"error: these numbers differ from the README's: {', '.join(off)}")
+    print("README's numbers: all reproduced")
 
 
 # ----------------------------------------------------------------------------------------

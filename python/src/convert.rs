@@ -22,17 +22,12 @@ create_exception!(
 
 /// A core error as the Python exception of its kind.
 pub fn core_err(e: Error) -> PyErr {
-    match e {
-        Error::NonFinite(_)
-        | Error::Singular { .. }
-        | Error::NoWashout { .. }
-        | Error::CannotMove { .. }
-        | Error::IllPosed(_)
-        | Error::NearlySingular { .. }
-        | Error::Rejected(_)
-        | Error::NoConvergence { .. }
-        | Error::NotStabilizing(_) => NumericalError::new_err(e.to_string()),
-        _ => InputError::new_err(e.to_string()),
+    // Values from Python are checked finite on the way in (`matrix`, `poles`), so a NaN the
+    // core reports is an overflow in the computation, as for the command line.
+    if e.is_numerical() {
+        NumericalError::new_err(e.to_string())
+    } else {
+        InputError::new_err(e.to_string())
     }
 }
 

@@ -213,16 +213,12 @@ fn blocking_of(name: &str) -> PyResult<Blocking> {
 
 /// A design error as the exception of its kind, with the part of the design it comes from.
 fn design_err(e: options::DesignError) -> PyErr {
-    let part = e.part;
-    let err = core_err(e.error);
-    Python::attach(|py| {
-        let msg = format!("{part}: {}", err.value(py));
-        if err.is_instance_of::<NumericalError>(py) {
-            NumericalError::new_err(msg)
-        } else {
-            input_err(msg)
-        }
-    })
+    let msg = e.to_string();
+    if e.error.is_numerical() {
+        NumericalError::new_err(msg)
+    } else {
+        input_err(msg)
+    }
 }
 
 /// The plant of a design and, for an identified `Model`, its innovation disturbance.
@@ -371,9 +367,10 @@ fn loop_of(
         let c = c.get();
         (c.f.clone(), c.l.clone())
     });
-    // F and L belong to the plant they were designed for: used only when the sizes agree.
-    let n = plant.sys.nstates();
-    let gains = gains.filter(|(f, l)| f.ncols() == n && l.nrows() == n);
+    // F and L belong to the plant they were designed for: used only when their shapes fit
+    // this one (F is inputs × states, L states × outputs).
+    let (n, r, m) = (plant.sys.nstates(), plant.sys.ninputs(), plant.sys.noutputs());
+    let gains = gains.filter(|(f, l)| f.shape() == (r, n) && l.shape() == (n, m));
     let (p, kk) = (plant.sys.clone(), ks.borrow().sys.clone());
     let d = py
         .detach(|| washout::diagnostics::diagnose(&p, &kk, gains.as_ref().map(|(f, l)| (f, l))))

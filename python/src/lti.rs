@@ -219,35 +219,43 @@ pub fn repr(name: &str, sys: &washout_core::StateSpace) -> String {
     )
 }
 
-/// Reads a model file with the limits of the command line (regular file, at most
-/// `MAX_FILE_BYTES`).
+/// Reads a model file with the limits of the command line (a regular file, at most
+/// `MAX_FILE_BYTES`, counted while reading).
 pub fn read_model(path: &Path) -> PyResult<ModelFile> {
-    let meta = std::fs::metadata(path).map_err(|e| input_err(format!("cannot read {}: {e}", path.display())))?;
+    use std::io::Read;
+    let cannot = |e: std::io::Error| input_err(format!("cannot read {}: {e}", path.display()));
+    let meta = std::fs::metadata(path).map_err(cannot)?;
     if !meta.is_file() {
         return Err(input_err(format!("{}: not a regular file", path.display())));
     }
-    if meta.len() > washout_core::format::MAX_FILE_BYTES {
+    let limit = washout_core::format::MAX_FILE_BYTES;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .map_err(cannot)?
+        .take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(cannot)?;
+    if bytes.len() as u64 > limit {
         return Err(input_err(format!(
-            "{}: {} bytes, more than a model file may have ({})",
-            path.display(),
-            meta.len(),
-            washout_core::format::MAX_FILE_BYTES
+            "{}: more than {limit} bytes, more than a model file may have",
+            path.display()
         )));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| input_err(format!("cannot read {}: {e}", path.display())))?;
+    let text = String::from_utf8(bytes).map_err(|_| input_err(format!("{}: not UTF-8 text", path.display())))?;
     ModelFile::from_json(&text).map_err(|e| input_err(format!("{}: {e}", path.display())))
 }
 
-/// Writes `bytes` to `path` all or nothing: a temporary file beside it, synced, then renamed
-/// over it (`overwrite`) or hard-linked to it, which fails when the name exists.
+/// Writes `bytes` to `path` all or nothing: a temporary file beside it (a name of this
+/// process, a counter and the clock, created exclusively), synced, then renamed over the name
+/// (`overwrite`) or hard-linked to it, which fails when the name exists; the folder is synced.
 pub fn write_atomic(path: &Path, bytes: &[u8], overwrite: bool) -> PyResult<()> {
     use std::io::Write;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let exists = || input_err(format!("{} exists (pass overwrite=True to replace it)", path.display()));
     let io = |e: std::io::Error| input_err(format!("cannot write {}: {e}", path.display()));
     if !overwrite && std::fs::symlink_metadata(path).is_ok() {
-        return Err(input_err(format!(
-            "{} exists (pass overwrite=True to replace it)",
-            path.display()
-        )));
+        return Err(exists());
     }
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
@@ -256,24 +264,44 @@ pub fn write_atomic(path: &Path, bytes: &[u8], overwrite: bool) -> PyResult<()> 
     let name = path
         .file_name()
         .ok_or_else(|| input_err(format!("{}: not a file name", path.display())))?;
-    let tmp = dir.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
+    let (tmp, mut file) = (0..16)
+        .find_map(|_| {
+            let nanos = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.subsec_nanos());
+            let tmp = dir.join(format!(
+                ".{}.tmp-{}-{}-{nanos}",
+                name.to_string_lossy(),
+                std::process::id(),
+                COUNTER.fetch_add(1, Ordering::Relaxed)
+            ));
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp) {
+                Ok(f) => Some(Ok((tmp, f))),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => None,
+                Err(e) => Some(Err(e)),
+            }
+        })
+        .unwrap_or_else(|| Err(std::io::Error::other("no free temporary name")))
+        .map_err(io)?;
+    let written = file.write_all(bytes).and_then(|_| file.sync_all());
+    drop(file);
+    let placed = written.and_then(|_| {
         if overwrite {
             std::fs::rename(&tmp, path)
         } else {
             std::fs::hard_link(&tmp, path).and_then(|_| std::fs::remove_file(&tmp))
         }
-    })();
-    if result.is_err() {
+    });
+    if let Err(e) = placed {
         let _ = std::fs::remove_file(&tmp);
+        return Err(match e.kind() {
+            std::io::ErrorKind::AlreadyExists if !overwrite => exists(),
+            _ => io(e),
+        });
     }
-    result.map_err(|e| match e.kind() {
-        std::io::ErrorKind::AlreadyExists => {
-            input_err(format!("{} exists (pass overwrite=True to replace it)", path.display()))
-        }
-        _ => io(e),
-    })
+    // The new name is durable once the folder is synced (a no-op where folders cannot be).
+    if let Ok(d) = std::fs::File::open(&dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
 }

@@ -62,8 +62,9 @@ impl ManualControlSystem {
             None => OperatorParams::default(),
             Some(d) => operator_params(py, d)?,
         };
+        // No run length here: the delay is bounded by the operator's buffer only.
         params
-            .validate(dt, 10.0 * dt)
+            .validate(dt, washout_sim::operator::MAX_DELAY_SAMPLES as f64 * dt)
             .map_err(|e| input_err(format!("operator: {e}")))?;
         let mut plant = InclinedPendulum::default();
         plant.params.alpha = alpha;
@@ -125,7 +126,8 @@ impl ManualControlSystem {
         self.sys.fallen(self.fall_angle)
     }
 
-    /// The pendulum alone, linearized upright (force → θ − α, continuous time; docs/plant.md).
+    /// The cart and pendulum linearized upright: states [x, ẋ, θ − α, θ̇], force on the cart →
+    /// θ − α, continuous time (docs/plant.md).
     #[staticmethod]
     fn pendulum() -> PyResult<StateSpace> {
         Ok(StateSpace {

@@ -54,6 +54,9 @@ def test_identify_equals_the_command_line(variant, closed_loop_data, run_cli, tm
         assert py.nstates == kwargs["order"] == py.report.order
     diff = model_difference(py, cli)
     assert all(v < 1e-9 for v in diff.values()), diff
+    # The same code on the same samples: the same doubles (the file holds them exactly).
+    for name in ["a", "b", "c", "d", "k", "noise_cov"]:
+        assert np.array_equal(getattr(py, name), getattr(cli, name)), name
     # The report describes what was asked.
     rep = py.report
     assert rep.samples == len(d["u"]) and rep.experiments == 1 and rep.dt == d["dt"]

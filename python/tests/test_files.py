@@ -138,3 +138,14 @@ def test_load_by_content(tmp_path):
     assert m.noise_cov is None
     with pytest.raises(washout.InputError):
         washout.design(m, method="h2")
+
+
+def test_save_is_not_blocked_by_a_stale_temporary_file(tmp_path):
+    # A temporary file left by a killed process with this pid: the next save still works.
+    import os
+    s = washout.StateSpace([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=0.1)
+    (tmp_path / f".m.json.tmp-{os.getpid()}").write_text("stale")
+    (tmp_path / f".m.json.tmp-{os.getpid()}-0-0").write_text("stale")
+    s.save(tmp_path / "m.json")
+    s.save(tmp_path / "m.json", overwrite=True)
+    assert washout.load(tmp_path / "m.json").a.tolist() == [[0.5]]

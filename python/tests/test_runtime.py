@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import washout
-from reference import RuntimeReference, closed_loop, steady_state_gain
+from reference import EXAMPLES, RuntimeReference, closed_loop, steady_state_gain
 
 
 def run_loop(plant, rt, steps, y_offset, u_offset, x0=None):
@@ -293,3 +293,22 @@ def test_alpha_can_be_changed():
     assert s.alpha == 0.2
     with pytest.raises(washout.InputError):
         s.alpha = float("nan")
+
+
+def test_manual_control_system_takes_the_default_operator_at_a_fine_sampling():
+    # The default delay (0.16 s) is 16 samples at 10 ms: no run length limits it here.
+    sys = washout.ManualControlSystem(alpha=0.05, seed=1, dt=0.01)
+    for _ in range(200):
+        sys.step(0.0)
+    assert not sys.fallen
+
+
+def test_diagnose_ignores_gains_designed_for_a_plant_of_other_shape():
+    # A controller designed for the single-input pendulum, diagnosed on a plant with the
+    # same number of states but two inputs: F and L do not fit it; no panic, a clear error.
+    k = washout.design(washout.load(EXAMPLES / "pendulum.json"), [0.9, 0.85], [0.8, 0.75])
+    p = washout.StateSpace(np.diag([0.5, 0.6]), np.eye(2), [[1.0, 1.0]], [[0.0, 0.0]], dt=0.02)
+    for call in (lambda: washout.diagnose(p, k), lambda: washout.assess(p, k)):
+        with pytest.raises(washout.InputError) as info:
+            call()
+        assert "dimension" in str(info.value).lower()

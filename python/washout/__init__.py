@@ -13,6 +13,8 @@ acceptance policy and messages. Bad input raises :class:`InputError` (a ``ValueE
 refusal of the mathematics :class:`NumericalError` (an ``ArithmeticError``).
 """
 
+import os
+
 from ._washout import (
     EFFORT_WEIGHT,
     Assessment,
@@ -62,10 +64,15 @@ __all__ = [
     "load",
 ]
 
-__version__ = "0.1.0"
+try:
+    from importlib.metadata import version as _version
+
+    __version__ = _version("washout")
+except Exception:  # not installed as a distribution (e.g. a source tree on sys.path)
+    __version__ = "unknown"
 
 
-def load(path):
+def load(path: "str | os.PathLike[str]") -> "StateSpace":
     """Reads a model or controller file (the JSON the command line writes).
 
     Returns a :class:`Controller` when the file holds F and L, a :class:`Model` when it holds

@@ -104,7 +104,10 @@ class H2Report:
     modal_note: Optional[str]
 
 class Controller(StateSpace):
-    """A washout controller (Theorems 1/2, Remark 1) with the gains F and L it was built from."""
+    """A washout controller (Theorems 1/2, Remark 1) with the gains F and L it was built from.
+
+    Made by :func:`design` or :func:`load`, not constructed directly.
+    """
 
     @property
     def f(self) -> npt.NDArray[np.float64]:
@@ -149,12 +152,16 @@ class IdentificationReport:
     warnings: list[str]
 
 class Model(StateSpace):
-    """An innovation model x⁺ = A x + B u + K e, y = C x + D u + e."""
+    """An innovation model x⁺ = A x + B u + K e, y = C x + D u + e.
+
+    Made by :func:`identify` or :func:`load`, not constructed directly.
+    """
 
     @property
     def k(self) -> npt.NDArray[np.float64]: ...
     @property
-    def noise_cov(self) -> Optional[npt.NDArray[np.float64]]: ...
+    def noise_cov(self) -> Optional[npt.NDArray[np.float64]]:
+        """E[e eᵀ]; None when beyond the range of doubles, or for a file without it."""
     report: Optional[IdentificationReport]
 
 class Comparison:

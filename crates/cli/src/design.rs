@@ -115,7 +115,7 @@ fn options(args: &DesignArgs) -> Result<DesignOptions, Failure> {
 }
 
 /// The settings' names in a message written as this command's flags (`state_poles` →
-/// `--state-poles`, `method h2` → `--method h2`).
+/// `--state-poles`, `method h2` → `--method h2`): identifier-shaped words only.
 fn as_flags(message: &str) -> String {
     const NAMES: [&str; 12] = [
         "method",
@@ -131,46 +131,60 @@ fn as_flags(message: &str) -> String {
         "keep",
         "effort_weight",
     ];
-    message
-        .split(' ')
-        .map(|w| match NAMES.iter().find(|n| **n == w) {
-            Some(n) => format!("--{}", n.replace('_', "-")),
-            None => w.to_string(),
-        })
-        .collect::<Vec<_>>()
-        .join(" ")
+    let mut out = String::with_capacity(message.len() + 16);
+    let mut word = String::new();
+    let flush = |word: &mut String, out: &mut String| {
+        match NAMES.iter().find(|n| **n == word.as_str()) {
+            Some(n) => {
+                out.push_str("--");
+                out.push_str(&n.replace('_', "-"));
+            }
+            None => out.push_str(word),
+        }
+        word.clear();
+    };
+    for ch in message.chars() {
+        if ch.is_ascii_alphanumeric() || ch == '_' {
+            word.push(ch);
+        } else {
+            flush(&mut word, &mut out);
+            out.push(ch);
+        }
+    }
+    flush(&mut word, &mut out);
+    out
 }
 
-/// A design error as the command reports it: the settings' names as flags, the plant's file.
+/// A design error as the command reports it: a settings error as a usage error about its
+/// flags (exit 2, no file named), the others with the plant's file and the part of the design.
 fn design_failure(plant: &std::path::Path, e: DesignError) -> Failure {
-    let mut f = in_file(plant, e.error);
-    let part = match e.part {
-        "settings" => {
-            f.message = as_flags(&f.message);
-            return f;
+    if e.part == "settings" {
+        if let washout_core::Error::Invalid(msg) = &e.error {
+            return Failure::input(as_flags(msg));
         }
-        "state feedback F" => "state feedback F (--state-poles / LQR weights)",
-        "observer L" => "observer L (--observer-poles / noise covariances)",
-        "controller" | "H2 design" => return f,
-        p => p,
+    }
+    let part = match e.part {
+        "state feedback F" => Some("state feedback F (--state-poles / LQR weights)"),
+        "observer L" => Some("observer L (--observer-poles / noise covariances)"),
+        "controller" => Some("controller"),
+        _ => None,
     };
-    f.message = format!("{part}: {}", f.message);
+    let mut f = in_file(plant, e.error);
+    if let Some(part) = part {
+        f.message = format!("{part}: {}", f.message);
+    }
     f
 }
-
-/// The most plant states `design` takes: a design's margin and frequency sweeps grow as n³
-/// per frequency (about 10 s at this size on one core, and minutes at twice it), while model
-/// files may hold up to [`washout_core::format::MAX_STATES`] states for `inspect`.
-pub const MAX_DESIGN_STATES: usize = 200;
 
 /// Reads the plant of a design, refusing one too large to design for in reasonable time.
 fn design_plant(path: &std::path::Path) -> Result<ModelFile, Failure> {
     let file = files::read_model(path)?;
     let n = file.system.nstates();
-    if n > MAX_DESIGN_STATES {
+    if n > options::MAX_DESIGN_STATES {
         return Err(Failure::input(format!(
-            "{}: the plant has {n} states; design takes at most {MAX_DESIGN_STATES} (reduce the model first)",
-            path.display()
+            "{}: the plant has {n} states; design takes at most {} (reduce the model first)",
+            path.display(),
+            options::MAX_DESIGN_STATES
         )));
     }
     Ok(file)

@@ -29,21 +29,10 @@ fn one_line(s: String) -> String {
 
 impl From<Error> for Failure {
     fn from(e: Error) -> Self {
-        let code = match e {
-            // The numbers are fine, the mathematics says no: exit 1. NonFinite too: model
-            // files (JSON) and pole lists are finite by the time they reach the core, so a
-            // NaN/Inf there is an overflow in the computation, not bad input.
-            Error::NonFinite(_)
-            | Error::Singular { .. }
-            | Error::NoWashout { .. }
-            | Error::CannotMove { .. }
-            | Error::IllPosed(_)
-            | Error::NearlySingular { .. }
-            | Error::Rejected(_)
-            | Error::NoConvergence { .. }
-            | Error::NotStabilizing(_) => 1,
-            _ => 2,
-        };
+        // The numbers are fine, the mathematics says no: exit 1. NonFinite too: model files
+        // (JSON) and pole lists are finite by the time they reach the core, so a NaN/Inf there
+        // is an overflow in the computation, not bad input.
+        let code = if e.is_numerical() { 1 } else { 2 };
         Failure {
             message: one_line(e.to_string()),
             code,

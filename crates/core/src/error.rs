@@ -103,3 +103,24 @@ pub fn quoted(text: &str, max_chars: usize) -> String {
 
 /// Result type of the core library.
 pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    /// Whether the mathematics says no (no washout controller, a refused design, a singular
+    /// or ill-posed problem, an iteration that failed, an overflow in the computation) rather
+    /// than the input being unusable: the command line's exit status 1 against 2, Python's
+    /// `NumericalError` against `InputError`.
+    pub fn is_numerical(&self) -> bool {
+        matches!(
+            self,
+            Error::NonFinite(_)
+                | Error::Singular { .. }
+                | Error::NoWashout { .. }
+                | Error::CannotMove { .. }
+                | Error::IllPosed(_)
+                | Error::NearlySingular { .. }
+                | Error::Rejected(_)
+                | Error::NoConvergence { .. }
+                | Error::NotStabilizing(_)
+        )
+    }
+}

@@ -285,19 +285,21 @@ fn estimate_scaled(data: &dyn Record, dt: f64, opts: &EstimateOptions) -> Result
             ..opts.subspace.clone()
         },
     )?;
-    // With D = 0 given, the D = 0 model is validated beside it too (its factor is the memo's
-    // when the record keeps one): it is then the final subspace model, whose validation the
-    // report reuses instead of a further pass.
-    let zero = match feed {
-        None | Some(false) => Some(subspace::identify_record(
+    // With D = 0, the order and the past given, the D = 0 model is validated beside it too
+    // (its factor is the memo's when the record keeps one): it is then the final subspace
+    // model, whose validation the report reuses instead of a further pass.
+    let final_is_zero = feed == Some(false) && opts.subspace.order.is_some() && opts.subspace.past.is_some();
+    let zero = if feed.is_none() || final_is_zero {
+        Some(subspace::identify_record(
             data,
             dt,
             &Options {
                 feedthrough: false,
                 ..opts.subspace.clone()
             },
-        )?),
-        Some(true) => None,
+        )?)
+    } else {
+        None
     };
     let (free_val, zero_val) = validate_side_by_side(data, &free, zero.as_ref())?;
     let feedback = Feedback::from_cross(&free_val.tests.cross_corr, free_val.tests.band);

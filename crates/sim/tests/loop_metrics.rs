@@ -222,9 +222,34 @@ fn drive_by_hand(plant: &InclinedPendulum, seed: u64, u: f64, duration: f64) -> 
     (theta, x)
 }
 
-/// The manual control system of Section V driven sample by sample is the loop of [`run`]
-/// without support: the same θ trace, bit for bit, for the same seeds; and the support input u
-/// reaches the cart (F = v + u), so a constant u moves the trace.
+/// The manual loop written out from the plant's and the operator's own steps (the sample of
+/// Section V: the operator perceives [x, ẋ, φ, φ̇, φ̈] with φ̈ under the force held over the
+/// last interval, then F = v is held over the next), independent of [`ManualLoop`] and
+/// [`run`].
+fn written_out(plant: &InclinedPendulum, seed: u64, duration: f64) -> (Vec<f64>, Vec<f64>) {
+    let cfg = RunConfig::default();
+    let a = plant.params.alpha;
+    let mut op = seeded_operator(plant, seed);
+    let (mut s, mut force) = ([0.0, 0.0, a + 0.01, 0.0], plant.holding_force());
+    let (mut theta, mut x) = (vec![], vec![]);
+    for _ in 0..(duration / cfg.h).round() as usize {
+        let phidd = plant.rhs(&s, force)[3];
+        let v = op.step([s[0], s[1], s[2] - a, s[3], phidd]);
+        theta.push(s[2]);
+        x.push(s[0]);
+        force = v;
+        s = plant.step(&s, force, cfg.h, cfg.substeps);
+        if (s[2] - a).abs() > cfg.fall_angle || plant.off_rail(&s) || !s.iter().all(|v| v.is_finite()) {
+            break;
+        }
+    }
+    (theta, x)
+}
+
+/// The manual control system of Section V driven sample by sample is the loop written out
+/// from the plant and the operator, and the loop of [`run`] without support: the same θ and x
+/// traces, bit for bit, for the same seeds; and the support input u reaches the cart
+/// (F = v + u), so a constant u moves the trace.
 #[test]
 fn a_manual_loop_driven_by_hand_is_the_run_without_support() {
     let plant = InclinedPendulum::default();
@@ -239,6 +264,14 @@ fn a_manual_loop_driven_by_hand_is_the_run_without_support() {
         let (theta, x) = drive_by_hand(&plant, seed, 0.0, cfg.duration);
         assert_eq!(theta.len(), r.trace.theta.len(), "seed {seed}");
         let bits = |v: &[f64]| v.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
+        let (theta_w, x_w) = written_out(&plant, seed, cfg.duration);
+        assert!(theta_w.len() > 100, "seed {seed}: the written-out loop fell at once");
+        assert_eq!(
+            bits(&theta),
+            bits(&theta_w),
+            "seed {seed}: θ differs from the written-out loop"
+        );
+        assert_eq!(bits(&x), bits(&x_w), "seed {seed}: x differs from the written-out loop");
         assert_eq!(bits(&theta), bits(&r.trace.theta), "seed {seed}: θ differs");
         assert_eq!(bits(&x), bits(&r.trace.x), "seed {seed}: x differs");
     }

@@ -423,3 +423,35 @@ proptest! {
         }
     }
 }
+
+/// Design settings that cannot be used are a usage error about the flags (exit 2, one line,
+/// the flags as written on the command line, no file blamed, nothing written).
+#[test]
+fn bad_design_settings_name_their_flags() {
+    let dir = TempDir::new().unwrap();
+    std::fs::write(dir.path().join("plant.json"), PLANT).unwrap();
+    for (args, words) in [
+        (
+            vec!["--method", "modal", "--state-weight", "0"],
+            vec![
+                "--state-weight",
+                "--input-weight",
+                "--process-noise",
+                "--measurement-noise",
+            ],
+        ),
+        (vec!["--method", "poles"], vec!["--method poles needs --state-poles"]),
+        (vec!["--method", "h2"], vec!["--method h2 needs", "`k`"]),
+    ] {
+        let mut all = vec!["design", "plant.json", "-o", "out.json"];
+        all.extend(&args);
+        let r = run_in(Some(dir.path()), all);
+        let mut want = words.clone();
+        want.push("error:");
+        assert_error(&r, 2, &want);
+        for bare in ["state_weight", "input_weight", "plant.json"] {
+            assert!(!r.stderr.contains(bare), "{args:?}: `{bare}` in {:?}", r.stderr);
+        }
+        assert_entries(dir.path(), &["plant.json"], &r);
+    }
+}

@@ -114,6 +114,16 @@ pub fn frequency_grid(systems: &[&StateSpace], points: usize) -> Vec<f64> {
 /// The closed-loop poles the gains place, eig(A + BF) ∪ eig(A + LC), with `zeros` more poles
 /// at 0 (the FIR states of [`super::double`]), sorted.
 pub(crate) fn placed_poles(plant: &StateSpace, f: &DMatrix<f64>, l: &DMatrix<f64>, zeros: usize) -> Result<Vec<C64>> {
+    let (n, r, m) = (plant.nstates(), plant.ninputs(), plant.noutputs());
+    if f.shape() != (r, n) || l.shape() != (n, m) {
+        return Err(crate::Error::Dimension(format!(
+            "F is {}x{} and L {}x{}, the plant needs {r}x{n} and {n}x{m}",
+            f.nrows(),
+            f.ncols(),
+            l.nrows(),
+            l.ncols()
+        )));
+    }
     let mut p = linalg::eigvals(&(plant.a() + plant.b() * f))?;
     p.extend(linalg::eigvals(&(plant.a() + l * plant.c()))?);
     p.extend(std::iter::repeat_n(C64::new(0.0, 0.0), zeros));

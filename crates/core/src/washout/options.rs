@@ -24,6 +24,10 @@ use nalgebra::DMatrix;
 /// experiment's objective).
 pub const EFFORT_WEIGHT: f64 = 0.1;
 
+/// The most plant states a design takes: its margin and frequency sweeps grow as n³ per
+/// frequency (about 10 s at this size on one core, minutes at twice it).
+pub const MAX_DESIGN_STATES: usize = 200;
+
 /// How F and L are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
@@ -118,8 +122,8 @@ impl Default for DesignOptions {
     }
 }
 
-/// A design error with the part of the design it comes from (the plant's conditions, F, L,
-/// the controller, the acceptance policy, the settings).
+/// A design error with the part of the design it comes from: "settings", "plant", "state
+/// feedback F", "observer L", "controller", "acceptance" or "H2 design".
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("{part}: {error}")]
 pub struct DesignError {
@@ -277,6 +281,15 @@ pub fn design(
     disturbance: Option<&h2::Disturbance>,
     opts: &DesignOptions,
 ) -> Result<Designed, DesignError> {
+    let n = plant.nstates();
+    if n > MAX_DESIGN_STATES {
+        return Err(DesignError {
+            part: "plant",
+            error: Error::Invalid(format!(
+                "the plant has {n} states; a design takes at most {MAX_DESIGN_STATES} (reduce the model first)"
+            )),
+        });
+    }
     let method = opts.resolved_method();
     if method == Method::H2 {
         return design_h2(plant, disturbance, opts);
@@ -290,7 +303,7 @@ pub fn design(
         .extend(acceptance::requested_mismatch(plant, &d, &spec, &policy));
     if let Some(r) = verdict.rejections.into_iter().next() {
         return Err(DesignError {
-            part: "controller",
+            part: "acceptance",
             error: Error::Rejected(r),
         });
     }

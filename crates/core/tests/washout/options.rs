@@ -5,7 +5,9 @@
 use crate::common::*;
 use nalgebra::DMatrix;
 use washout_core::washout::options::{self, DesignOptions, Method};
-use washout_core::washout::{self, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice};
+use washout_core::washout::{
+    self, DesignSpec, ModalSpec, ModalTarget, ModeSelection, ObserverChoice, StateFeedbackChoice,
+};
 use washout_core::{Domain, Error};
 
 /// Plants of the existence condition (no pole near z = 1), seeded.
@@ -79,7 +81,10 @@ fn the_named_methods_design_what_their_documentation_says() {
         }
     }
     // Most of the plants must give a controller, or the comparison says little.
-    assert!(designed.iter().all(|&d| d >= 4), "designed (LQR, modal): {designed:?} of 6");
+    assert!(
+        designed.iter().all(|&d| d >= 4),
+        "designed (LQR, modal): {designed:?} of 6"
+    );
 }
 
 #[test]
@@ -114,7 +119,10 @@ fn bad_settings_are_refused_with_their_name() {
         refused(&o, "zeta");
     }
     for (name, set) in [
-        ("state_weight", (|o: &mut DesignOptions| o.state_weight = -1.0) as fn(&mut DesignOptions)),
+        (
+            "state_weight",
+            (|o: &mut DesignOptions| o.state_weight = -1.0) as fn(&mut DesignOptions),
+        ),
         ("input_weight", |o| o.input_weight = f64::INFINITY),
         ("effort_weight", |o| o.effort_weight = f64::NAN),
         ("max_damping", |o| o.max_damping = Some(-0.1)),
