@@ -5,7 +5,7 @@
 //! applied, plus a cross-check: the closed loop must also be stable on the models identified
 //! from each half of the recording (docs/experiment.md: checks on the identified model alone are not
 //! enough; a synthetic person for whom a design passed them and still doubled the vibration is
-//! in `tests/servo_operator.rs`). Runs off the real-time thread; a refusal says why.
+//! in `tests/console/servo_operator.rs`). Runs off the real-time thread; a refusal says why.
 
 use crate::session::{actuator_name, ActuatorKind};
 use nalgebra::DMatrix;

@@ -1,5 +1,5 @@
 //! The real-time `step(y) -> u` for n = 6 SISO and n = 20 MIMO (3 measurements, 2 inputs).
-//! Target (issue 2): under 100 ns for n = 6; zero allocations (checked in tests/alloc.rs).
+//! Target (issue 2): under 100 ns for n = 6; zero allocations (checked in tests/core/alloc.rs).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DMatrix;

@@ -7,7 +7,7 @@
 //! matrix whose states are scaled very differently (a plant in mm and km, A → T⁻¹AT with
 //! T = diag(10^±4)) come out with errors of order ε‖T⁻¹AT‖ instead of ε‖A‖ (up to 1e-1
 //! relative on random plants of up to 30 states scaled by 10^±4, against 1e-14 balanced; see
-//! tests/lti.rs). [`balance`] and [`balance_system`] compute a diagonal similarity D (entries
+//! tests/core/lti.rs). [`balance`] and [`balance_system`] compute a diagonal similarity D (entries
 //! exact powers of two, so applying it introduces no rounding) that makes the rows and columns
 //! of D⁻¹AD of comparable norm: the iteration of B. N. Parlett and C. Reinsch, "Balancing a
 //! matrix for calculation of eigenvalues and eigenvectors", *Numer. Math.* 13 (1969) 293–304

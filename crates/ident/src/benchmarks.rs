@@ -2,7 +2,7 @@
 //! simulator of the loop, pole matching and the Monte Carlo statistics.
 //!
 //! Shared by `examples/montecarlo.rs` (the full Monte Carlo, one table) and
-//! `tests/closed_loop.rs` (a small version with assertions). Randomness comes from the caller
+//! `tests/ident/closed_loop.rs` (a small version with assertions). Randomness comes from the caller
 //! as a standard-normal generator and the estimators are closures, so no random-number crate
 //! is needed here; [`estimate_poles`] and [`estimate_refined_poles`] are the estimators the
 //! two use (SSARX or CVA, and SSARX refined by prediction-error minimization).
