@@ -27,10 +27,12 @@ pub struct CompareArgs {
     #[arg(required = true)]
     pub data: Vec<PathBuf>,
     /// Input column(s), in the order of the model's inputs.
-    #[arg(long = "input", value_name = "NAME")]
+    /// Repeat the flag or give a comma-separated list (`--input u1,u2`).
+    #[arg(long = "input", value_name = "NAME", value_delimiter = ',')]
     pub inputs: Vec<String>,
     /// Output column(s), in the order of the model's outputs.
-    #[arg(long = "output", value_name = "NAME", required = true)]
+    /// Repeat the flag or give a comma-separated list (`--output y1,y2`).
+    #[arg(long = "output", value_name = "NAME", required = true, value_delimiter = ',')]
     pub outputs: Vec<String>,
     /// Prediction horizons K in samples, comma-separated (1 = one-step prediction).
     #[arg(long, value_name = "K", value_delimiter = ',', default_value = "1", value_parser = crate::numbers::count)]

@@ -58,10 +58,12 @@ pub struct IdentifyArgs {
     #[arg(required = true)]
     pub data: Vec<PathBuf>,
     /// Input column(s) (the support input u of the manual control system).
-    #[arg(long = "input", value_name = "NAME")]
+    /// Repeat the flag or give a comma-separated list (`--input u1,u2`).
+    #[arg(long = "input", value_name = "NAME", value_delimiter = ',')]
     pub inputs: Vec<String>,
     /// Output column(s) (e.g. theta).
-    #[arg(long = "output", value_name = "NAME", required = true)]
+    /// Repeat the flag or give a comma-separated list (`--output y1,y2`).
+    #[arg(long = "output", value_name = "NAME", required = true, value_delimiter = ',')]
     pub outputs: Vec<String>,
     /// Model order; without it the order is chosen from the canonical correlations.
     #[arg(long, value_parser = numbers::count)]
@@ -243,6 +245,9 @@ pub fn run(args: IdentifyArgs) -> Result<(), Failure> {
     })?;
     staged.commit()?;
     // Printed once the files are in place (a closed pipe cannot interrupt the commit).
+    if args.inputs.is_empty() {
+        eprintln!("warning: {NO_INPUT}");
+    }
     if out.noise_cov.is_none() {
         eprintln!("warning: {NOISE_OUT_OF_RANGE}; the model file has no noise_cov");
     }
@@ -417,6 +422,9 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
     }
     o
 }
+
+/// What a model without `--input` is.
+const NO_INPUT: &str = "no --input given: this is a time-series model (x+ = A x + K e, y = C x + e) with no inputs; give --input NAME for the support input";
 
 /// Why a model file has no `noise_cov` (data near 1e160: a covariance near 1e320).
 const NOISE_OUT_OF_RANGE: &str = "the innovation covariance is beyond the range of doubles in the data's units";

@@ -552,3 +552,62 @@ fn scaled_data_give_the_same_model() {
         );
     }
 }
+
+/// Column lists: `--input a,b` is `--input a --input b` (the same model file), and a model
+/// without `--input` says loudly that it is a time-series model.
+#[test]
+fn column_lists_and_a_missing_input() {
+    let dir = tempfile::tempdir().unwrap();
+    // The closed-loop record with a second, white input column w (splitmix64 of the row number).
+    let base = std::fs::read_to_string(closed_loop_csv(dir.path(), 3000, 0.0)).unwrap();
+    let mut text = String::new();
+    for (k, line) in base.lines().enumerate() {
+        // splitmix64 of the row number: white, reproducible.
+        let mut z = (k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        let w = ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        text.push_str(&if k == 0 {
+            format!("{line},w\n")
+        } else {
+            format!("{line},{w}\n")
+        });
+    }
+    let data = dir.path().join("two_inputs.csv");
+    std::fs::write(&data, text).unwrap();
+    let d = data.to_str().unwrap();
+    let (m1, m2, m3) = (
+        dir.path().join("m1.json"),
+        dir.path().join("m2.json"),
+        dir.path().join("m3.json"),
+    );
+    let common = ["--output", "theta", "--order", "2", "--refine", "none"];
+    let mut a = vec!["identify", d, "--input", "u,w", "-o", m1.to_str().unwrap()];
+    a.extend(common);
+    let mut b = vec![
+        "identify",
+        d,
+        "--input",
+        "u",
+        "--input",
+        "w",
+        "-o",
+        m2.to_str().unwrap(),
+    ];
+    b.extend(common);
+    let ((ca, _, ea), (cb, _, eb)) = (run(&a), run(&b));
+    assert_eq!((ca, cb), (0, 0), "{ea}\n{eb}");
+    let (fa, fb) = (std::fs::read(&m1).unwrap(), std::fs::read(&m2).unwrap());
+    assert_eq!(fa, fb, "the comma list and the repeated flag give different models");
+    let model = ModelFile::from_json(std::str::from_utf8(&fa).unwrap()).unwrap();
+    assert_eq!(model.system.ninputs(), 2);
+    assert!(!ea.contains("no --input"), "{ea}");
+    let mut c = vec!["identify", d, "-o", m3.to_str().unwrap()];
+    c.extend(common);
+    let (cc, _, ec) = run(&c);
+    assert_eq!(cc, 0, "{ec}");
+    assert!(
+        ec.contains("warning: no --input given: this is a time-series model"),
+        "{ec}"
+    );
+}
