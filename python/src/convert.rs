@@ -36,7 +36,7 @@ pub fn core_err(e: Error) -> PyErr {
 pub fn ident_err(e: washout_ident::IdentError) -> PyErr {
     match e {
         washout_ident::IdentError::Core(c) => core_err(c),
-        e @ washout_ident::IdentError::SingularCovariance(_) => NumericalError::new_err(e.to_string()),
+        e if e.is_numerical() => NumericalError::new_err(e.to_string()),
         e => InputError::new_err(e.to_string()),
     }
 }

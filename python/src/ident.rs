@@ -84,9 +84,8 @@ fn focus_name(f: Focus) -> &'static str {
 impl IdentificationReport {
     fn new(est: &Estimate, v: &Validation, dt: f64) -> Self {
         let id = &est.subspace;
-        let (model, k, _) = est.model();
-        let predictor_stable =
-            washout_core::linalg::eigvals(&(model.a() - k * model.c())).is_ok_and(|e| e.iter().all(|z| z.norm() < 1.0));
+        let (model, _, _) = est.model();
+        let predictor_stable = est.predictor_stable();
         let mut warnings = Vec::new();
         if let Some(rc) = id.input_rcond.filter(|rc| *rc < 1e-8) {
             warnings.push(format!(

@@ -3,7 +3,7 @@
 
 use crate::convert::{core_err, input_err};
 use crate::lti::StateSpace;
-use numpy::{PyArray1, PyReadonlyArray1};
+use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use washout_core::runtime::ControllerRuntime;
 
@@ -72,36 +72,29 @@ impl Runtime {
     /// One sample: the measurement y (a float for one measurement, else a sequence or array
     /// of length `ninputs`) → the support input u (an array of length `noutputs`).
     fn step<'py>(&mut self, py: Python<'py>, y: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        if let Ok(v) = y.extract::<f64>() {
-            if self.y.len() != 1 {
-                return Err(input_err(format!(
-                    "y: the controller takes {} measurements, got 1",
-                    self.y.len()
-                )));
+        let n = self.y.len();
+        let wrong = |got: usize| input_err(format!("y: the controller takes {n} measurements, got {got}"));
+        // Cheapest first: a float64 array is copied as it is (no conversion, no failed
+        // extraction on the way), a Python float or number is one measurement, anything else
+        // is read as a sequence.
+        if let Ok(a) = y.cast::<PyArray1<f64>>() {
+            let a = a.readonly();
+            let a = a.as_array();
+            if a.len() != n {
+                return Err(wrong(a.len()));
+            }
+            self.y.iter_mut().zip(a.iter()).for_each(|(d, s)| *d = *s);
+        } else if let Ok(v) = y.extract::<f64>() {
+            if n != 1 {
+                return Err(wrong(1));
             }
             self.y[0] = v;
-        } else if let Ok(a) = y.extract::<PyReadonlyArray1<'py, f64>>() {
-            let a = a.as_array();
-            if a.len() != self.y.len() {
-                return Err(input_err(format!(
-                    "y: the controller takes {} measurements, got {}",
-                    self.y.len(),
-                    a.len()
-                )));
-            }
-            for (d, s) in self.y.iter_mut().zip(a.iter()) {
-                *d = *s;
-            }
         } else {
             let v: Vec<f64> = y
                 .extract()
                 .map_err(|_| input_err("y: expected a float or a 1-D sequence of floats"))?;
-            if v.len() != self.y.len() {
-                return Err(input_err(format!(
-                    "y: the controller takes {} measurements, got {}",
-                    self.y.len(),
-                    v.len()
-                )));
+            if v.len() != n {
+                return Err(wrong(v.len()));
             }
             self.y.copy_from_slice(&v);
         }

@@ -50,12 +50,10 @@ pub fn in_file(path: &std::path::Path, e: Error) -> Failure {
 /// Maps an identification error: a singular covariance is the mathematics saying no (exit 1),
 /// everything else is about the input (exit 2); core errors keep their own mapping.
 pub fn ident(e: washout_ident::IdentError) -> Failure {
-    use washout_ident::IdentError;
-    let code = match &e {
-        IdentError::Core(c) => return Failure::from(c.clone()),
-        IdentError::SingularCovariance(_) => 1,
-        _ => 2,
-    };
+    if let washout_ident::IdentError::Core(c) = e {
+        return Failure::from(c);
+    }
+    let code = if e.is_numerical() { 1 } else { 2 };
     Failure {
         message: one_line(e.to_string()),
         code,

@@ -384,10 +384,7 @@ fn report(args: &IdentifyArgs, est: &Estimate, v: &Validation, dt: f64) -> Strin
     let poles = model.poles().unwrap_or_default();
     let ps: Vec<String> = poles.iter().map(|p| crate::report::pole(*p)).collect();
     let _ = writeln!(o, "poles: {}", ps.join(", "));
-    let predictor_stable = est.refined.as_ref().map_or(id.predictor_stable, |_| {
-        let (m, k, _) = est.model();
-        washout_core::linalg::eigvals(&(m.a() - k * m.c())).is_ok_and(|e| e.iter().all(|z| z.norm() < 1.0))
-    });
+    let predictor_stable = est.predictor_stable();
     let _ = writeln!(
         o,
         "model stable: {}; predictor A - KC stable: {}",

@@ -43,3 +43,16 @@ pub enum IdentError {
 }
 
 pub type Result<T> = std::result::Result<T, IdentError>;
+
+impl IdentError {
+    /// Whether the mathematics says no (a singular covariance, or a core error that is
+    /// [`washout_core::Error::is_numerical`]) rather than the input being unusable: the command
+    /// line's exit status 1 against 2, Python's `NumericalError` against `InputError`.
+    pub fn is_numerical(&self) -> bool {
+        match self {
+            IdentError::Core(c) => c.is_numerical(),
+            IdentError::SingularCovariance(_) => true,
+            _ => false,
+        }
+    }
+}

@@ -168,6 +168,18 @@ impl Estimate {
         }
     }
 
+    /// Is the final model's predictor A − KC stable? (The subspace step's verdict when it is
+    /// the final model, else from the refined model's eigenvalues.)
+    pub fn predictor_stable(&self) -> bool {
+        match &self.refined {
+            None => self.subspace.predictor_stable,
+            Some(_) => {
+                let (m, k, _) = self.model();
+                washout_core::linalg::eigvals(&(m.a() - k * m.c())).is_ok_and(|e| e.iter().all(|z| z.norm() < 1.0))
+            }
+        }
+    }
+
     /// The validation of the final model on `data` (the record it was estimated on) with
     /// `lags` residual lags and the last `tail` samples kept. When the final model is one the
     /// feedback check already validated (the unrefined D-free or D = 0 model of the given

@@ -174,20 +174,17 @@ impl DesignOptions {
     /// Checks the numbers: weights finite and ≥ 0, ζ in (0, 1].
     pub fn check(&self) -> Result<(), DesignError> {
         let weights = [
-            ("state_weight", self.state_weight),
-            ("output_weight", self.output_weight),
-            ("input_weight", self.input_weight),
-            ("process_noise", self.process_noise),
-            ("measurement_noise", self.measurement_noise),
-            ("keep", self.keep),
-            ("effort_weight", self.effort_weight),
+            ("state_weight", Some(self.state_weight)),
+            ("output_weight", Some(self.output_weight)),
+            ("input_weight", Some(self.input_weight)),
+            ("process_noise", Some(self.process_noise)),
+            ("measurement_noise", Some(self.measurement_noise)),
+            ("keep", Some(self.keep)),
+            ("effort_weight", Some(self.effort_weight)),
+            ("max_damping", self.max_damping),
         ];
-        let optional = [("max_damping", self.max_damping)];
-        for (name, w) in weights
-            .into_iter()
-            .chain(optional.into_iter().filter_map(|(n, w)| w.map(|w| (n, w))))
-        {
-            if !(w.is_finite() && w >= 0.0) {
+        for (name, w) in weights {
+            if let Some(w) = w.filter(|w| !(w.is_finite() && *w >= 0.0)) {
                 return Err(settings(format!("{name} must be finite and >= 0, got {w}")));
             }
         }
